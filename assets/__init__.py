@@ -1,0 +1,1 @@
+"""MJCF files of the desk, shipped inside the nvs_envs package as nvs_envs.assets."""

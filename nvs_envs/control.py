@@ -1,0 +1,111 @@
+"""End-effector control: 7-D relative or absolute actions -> target pose -> IK -> joint targets.
+
+CALVIN's relative action adds ``a[:3] * 0.02`` m and ``a[3:6] * 0.05`` rad (extrinsic xyz
+Euler) to a persistent target pose, which is re-synced to the measured TCP at reset. The
+target is reached by damped least-squares IK with a posture term that pulls toward the
+initial arm pose in the Jacobian's null space; every iterate is clipped to the joint limits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from nvs_envs.rotations import euler_to_quat, mat_to_euler
+from nvs_envs.scene.robot import RobotSpec
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """Action scaling and IK settings."""
+
+    pos_step: float = 0.02  # metres per unit of relative action
+    rot_step: float = 0.05  # radians per unit of relative action
+    ik_iterations: int = 4
+    ik_damping: float = 0.03  # lambda of damped least squares
+    posture_gain: float = 0.1
+    max_joint_step: float = 0.3  # rad per IK iteration
+    # The target position is kept inside this box (no wind-up far outside the reach).
+    workspace_lo: tuple[float, float, float] = (-0.75, -0.85, 0.25)
+    workspace_hi: tuple[float, float, float] = (0.75, 0.45, 1.10)
+
+
+class EndEffectorController:
+    """Keeps the persistent TCP target and turns it into arm joint position targets."""
+
+    def __init__(self, model: mujoco.MjModel, robot: RobotSpec, config: ControlConfig = ControlConfig()) -> None:
+        self.model = model
+        self.robot = robot
+        self.config = config
+        self._ik = mujoco.MjData(model)  # scratch data: IK never touches the simulation
+        ids = [model.joint(robot.prefix + j).id for j in robot.arm_joints]
+        self.qpos_adr = np.array([model.jnt_qposadr[i] for i in ids])
+        self.dof_adr = np.array([model.jnt_dofadr[i] for i in ids])
+        self.site_id = model.site(robot.prefix + robot.tcp_site).id
+        self.lower = model.jnt_range[ids, 0].copy()
+        self.upper = model.jnt_range[ids, 1].copy()
+        self.rest = robot.to_model_joints(robot.initial_joints)
+        self.target_pos = np.zeros(3)
+        self.target_euler = np.zeros(3)
+        self.q_des = self.rest.copy()
+        self._jacp = np.zeros((3, model.nv))
+        self._jacr = np.zeros((3, model.nv))
+
+    def fk(self, q_arm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """TCP position and rotation matrix for arm joints ``q_arm`` (model convention)."""
+        self._ik.qpos[self.qpos_adr] = q_arm
+        mujoco.mj_kinematics(self.model, self._ik)
+        return self._ik.site_xpos[self.site_id].copy(), self._ik.site_xmat[self.site_id].reshape(3, 3).copy()
+
+    def sync(self, q_arm: np.ndarray) -> None:
+        """Reset the target pose to the TCP pose of ``q_arm`` and the joint targets to it."""
+        pos, mat = self.fk(q_arm)
+        self.target_pos = pos
+        self.target_euler = mat_to_euler(mat)
+        self.q_des = np.clip(np.asarray(q_arm, dtype=float), self.lower, self.upper)
+
+    def apply_relative(self, delta: np.ndarray) -> None:
+        """Add a clipped 6-D relative action (units of pos_step / rot_step) to the target."""
+        self.target_pos = self.target_pos + delta[:3] * self.config.pos_step
+        self.target_euler = self.target_euler + delta[3:6] * self.config.rot_step
+        self._clip_target()
+
+    def apply_absolute(self, pos: np.ndarray, euler: np.ndarray) -> None:
+        """Set the target pose to an absolute TCP position and Euler xyz orientation."""
+        self.target_pos = np.asarray(pos, dtype=float).copy()
+        self.target_euler = np.asarray(euler, dtype=float).copy()
+        self._clip_target()
+
+    def _clip_target(self) -> None:
+        np.clip(self.target_pos, self.config.workspace_lo, self.config.workspace_hi, out=self.target_pos)
+
+    def solve(self) -> np.ndarray:
+        """Joint targets for the current target pose, warm-started from the last solution."""
+        cfg = self.config
+        m, d = self.model, self._ik
+        q = self.q_des.copy()
+        target_quat = euler_to_quat(self.target_euler)
+        cur_quat = np.empty(4)
+        rot_err = np.empty(3)
+        lam2 = cfg.ik_damping**2
+        for _ in range(cfg.ik_iterations):
+            d.qpos[self.qpos_adr] = q
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            pos_err = self.target_pos - d.site_xpos[self.site_id]
+            mat = d.site_xmat[self.site_id]
+            mujoco.mju_mat2Quat(cur_quat, mat)
+            mujoco.mju_subQuat(rot_err, target_quat, cur_quat)  # in the current TCP frame
+            err = np.concatenate([pos_err, mat.reshape(3, 3) @ rot_err])
+            mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self.site_id)
+            jac = np.vstack([self._jacp[:, self.dof_adr], self._jacr[:, self.dof_adr]])
+            jjt = jac @ jac.T + lam2 * np.eye(6)
+            pinv = jac.T @ np.linalg.solve(jjt, np.eye(6))
+            dq = pinv @ err
+            dq += (np.eye(7) - pinv @ jac) @ (cfg.posture_gain * (self.rest - q))
+            np.clip(dq, -cfg.max_joint_step, cfg.max_joint_step, out=dq)
+            q = np.clip(q + dq, self.lower, self.upper)
+        self.q_des = q
+        return q

@@ -1,0 +1,142 @@
+"""Compose the desk MJCF, a scene variant and the Panda into one ``MjModel``.
+
+``assets/desk.xml`` holds the movable parts (drawer, door, button, switch, lights, blocks),
+materials and cameras; this module moves them to the variant's positions, adds the static
+desk boxes whose layout depends on the scene, and attaches the robot at CALVIN's base pose.
+"""
+
+from __future__ import annotations
+
+import functools
+from importlib import resources
+
+import mujoco
+import numpy as np
+
+from nvs_envs.errors import AssetError
+from nvs_envs.scene.robot import RobotSpec, panda_spec
+from nvs_envs.scene.variants import BLOCKS, SceneVariant, get_scene
+
+#: Contact parts; a geom's part is the first token of its name (blocks and robot aside).
+PARTS: tuple[str, ...] = (
+    "robot", "table", "shelf", "drawer", "slider", "cabinet", "desk", "button", "switch",
+    "led", "bulb", "floor", "stand", *BLOCKS,
+)
+
+STATIC_CAMERA = {
+    "eye": (2.8715, -2.1666, 2.5552),
+    "lookat": (-0.0262, -0.0302, 0.3920),
+    "up": (0.4041, 0.2263, 0.8863),
+}
+
+TABLE_Z = 0.44
+CABINET_TOP = (0.612, 0.628)
+
+
+def _box(body: mujoco.MjsBody, name: str, lo: tuple[float, float, float], hi: tuple[float, float, float]) -> None:
+    """Add a static box spanning ``lo``..``hi`` (world == desk frame)."""
+    lo_a, hi_a = np.asarray(lo, float), np.asarray(hi, float)
+    if np.any(hi_a - lo_a <= 1e-6):
+        return
+    body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=((lo_a + hi_a) / 2).tolist(),
+                  size=((hi_a - lo_a) / 2).tolist(), material="desk")
+
+
+def _static_desk(desk: mujoco.MjsBody, v: SceneVariant) -> None:
+    """Work surface, shelf, cabinet and frame boxes for variant ``v``."""
+    z0, z1 = 0.40, TABLE_Z
+    _box(desk, "table_top", (-0.44, -0.18, z0), (0.44, 0.02, z1))
+    sx = v.shelf_x
+    _box(desk, "shelf_plank", (sx - 0.26, 0.02, 0.42), (sx + 0.26, 0.16, z1))
+    _box(desk, "cabinet_under_shelf", (sx - 0.26, 0.02, z0), (sx + 0.26, 0.16, 0.42))
+    _box(desk, "cabinet_back_l", (-0.44, 0.02, z0), (sx - 0.26, 0.18, z1))
+    _box(desk, "cabinet_back_r", (sx + 0.26, 0.02, z0), (0.44, 0.18, z1))
+    _box(desk, "cabinet_back_strip", (sx - 0.26, 0.16, z0), (sx + 0.26, 0.18, z1))
+    # compartments: left [x0 - travel, x0], right [x0, x0 + travel]
+    x0, t = v.slider_x, v.slider_travel
+    top = CABINET_TOP[0]
+    _box(desk, "cabinet_wall_l", (x0 - t - 0.02, 0.02, z1), (x0 - t, 0.18, top))
+    _box(desk, "cabinet_wall_r", (x0 + t, 0.02, z1), (x0 + t + 0.02, 0.18, top))
+    _box(desk, "cabinet_divider", (x0 - 0.005, 0.03, z1), (x0 + 0.005, 0.18, top))
+    _box(desk, "cabinet_wall_back", (x0 - t, 0.16, z1), (x0 + t, 0.18, top))
+    _box(desk, "cabinet_top", (-0.44, 0.11, top), (0.44, 0.18, CABINET_TOP[1]))
+    _box(desk, "cabinet_post_l", (-0.44, 0.11, z1), (-0.42, 0.18, top))
+    _box(desk, "cabinet_post_r", (0.42, 0.11, z1), (0.44, 0.18, top))
+    for i, (lx, ly) in enumerate([(-0.42, -0.16), (0.42, -0.16), (-0.42, 0.16), (0.42, 0.16)]):
+        _box(desk, f"desk_leg{i}", (lx - 0.02, ly - 0.02, 0.0), (lx + 0.02, ly + 0.02, z0))
+    dx = v.drawer_x
+    _box(desk, "desk_drawer_floor", (dx - 0.234, -0.17, 0.255), (dx + 0.234, 0.18, 0.265))
+    _box(desk, "desk_drawer_side_l", (dx - 0.234, -0.17, 0.255), (dx - 0.222, 0.18, z0))
+    _box(desk, "desk_drawer_side_r", (dx + 0.222, -0.17, 0.255), (dx + 0.234, 0.18, z0))
+    _box(desk, "desk_drawer_back", (dx - 0.234, 0.17, 0.255), (dx + 0.234, 0.18, z0))
+    _box(desk, "desk_apron_l", (-0.44, -0.18, 0.30), (dx - 0.234, -0.16, z0))
+    _box(desk, "desk_apron_r", (dx + 0.234, -0.18, 0.30), (0.44, -0.16, z0))
+
+
+def _set_x(obj, x: float) -> None:
+    pos = list(obj.pos)
+    pos[0] = x
+    obj.pos = pos
+
+
+def _look_at_xyaxes(eye, lookat, up) -> list[float]:
+    forward = np.asarray(lookat, float) - np.asarray(eye, float)
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, np.asarray(up, float))
+    right /= np.linalg.norm(right)
+    true_up = np.cross(right, forward)
+    return np.concatenate([right, true_up]).tolist()
+
+
+def desk_spec(scene: str | SceneVariant = "D", robot: RobotSpec = RobotSpec()) -> mujoco.MjSpec:
+    """The full scene (desk of variant ``scene`` + Panda) as an editable ``MjSpec``."""
+    v = get_scene(scene)
+    try:
+        xml = resources.files("nvs_envs.assets").joinpath("desk.xml").read_text()
+    except (FileNotFoundError, ModuleNotFoundError) as exc:
+        raise AssetError("nvs_envs/assets/desk.xml is missing from the installation") from exc
+    spec = mujoco.MjSpec.from_string(xml)
+    desk = spec.body("desk")
+    _static_desk(desk, v)
+
+    _set_x(spec.body("drawer"), v.drawer_x)
+    _set_x(spec.body("slider"), v.slider_x)
+    spec.joint("slider").range = [0.0, v.slider_travel]
+    half = v.slider_travel / 2
+    door = spec.geom("slider_door")
+    door.size = [half, door.size[1], door.size[2]]
+    for name in ("slider_door", "slider_handle", "slider_handle_t", "slider_handle_b"):
+        _set_x(spec.geom(name), half)
+    for name in ("button_base",):
+        _set_x(spec.geom(name), v.button_x)
+    _set_x(spec.body("button"), v.button_x)
+    for name in ("switch_base", "switch_post", "bulb_glass", "bulb_socket"):
+        _set_x(spec.geom(name), v.switch_x)
+    _set_x(spec.body("switch"), v.switch_x)
+    _set_x(spec.geom("led"), v.led_x)
+    for block in BLOCKS:
+        spec.geom(block).size = list(v.block_half_size(block))
+    spec.material("desk").textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = v.texture
+
+    cam = spec.camera("static")
+    cam.pos = list(STATIC_CAMERA["eye"])
+    cam.alt.xyaxes = _look_at_xyaxes(**STATIC_CAMERA)
+    cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+
+    frame = spec.worldbody.add_frame(pos=list(robot.base_pos))
+    arm = panda_spec(robot)
+    arm.option.timestep = spec.option.timestep  # the scene's physics rate wins
+    arm.nuser_actuator = -1
+    spec.attach(arm, prefix=robot.prefix, frame=frame)
+    return spec
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled(scene: str) -> mujoco.MjModel:
+    return desk_spec(scene).compile()
+
+
+def build_model(scene: str | SceneVariant = "D") -> mujoco.MjModel:
+    """A fresh ``MjModel`` of scene ``scene`` (compiled once per process, then copied)."""
+    v = get_scene(scene)
+    return _compiled(v.name).__copy__()

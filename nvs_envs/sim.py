@@ -1,0 +1,254 @@
+"""The desk simulation without Gymnasium: physics, control, lights, contacts and state I/O.
+
+One :class:`DeskSim` owns an ``MjModel``/``MjData`` pair. ``step`` applies one 30 Hz control
+step (8 physics substeps at 240 Hz) and then updates the lights: the bulb is on exactly when
+the switch is past half its travel (level-triggered); the LED toggles on each rising edge of
+the button crossing 0.01 m (edge-triggered).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from nvs_envs.control import ControlConfig, EndEffectorController
+from nvs_envs.errors import InvalidStateError
+from nvs_envs.rotations import euler_to_quat, mat_to_euler, quat_to_euler
+from nvs_envs.scene.builder import PARTS, build_model
+from nvs_envs.scene.robot import RobotSpec
+from nvs_envs.scene.variants import BLOCKS, SceneVariant, get_scene
+from nvs_envs.state import (
+    BUTTON, DRAWER, LED, LIGHTBULB, ROBOT_OBS_DIM, SCENE_OBS_DIM, SLIDER, SWITCH, DeskSnapshot,
+    block_slice,
+)
+
+CONTROL_HZ = 30
+SUBSTEPS = 8
+BUTTON_THRESHOLD = 0.01
+SWITCH_THRESHOLD = 0.044
+CONTACT_TOLERANCE = 1e-3  # contacts with a gap below this count as touching (m)
+ARTICULATIONS = ("slider", "drawer", "button", "switch")  # scene_obs[0:4] order
+
+
+@dataclass
+class SimState:
+    """Everything needed to continue a simulation exactly: physics plus controller and lights."""
+
+    physics: np.ndarray
+    target_pos: np.ndarray
+    target_euler: np.ndarray
+    q_des: np.ndarray
+    gripper_action: float
+    led: int
+    bulb: int
+    button_pressed: bool
+
+
+class DeskSim:
+    """Physics, control and state of one desk scene."""
+
+    def __init__(self, scene: str | SceneVariant = "D", robot: RobotSpec = RobotSpec(),
+                 control: ControlConfig = ControlConfig()) -> None:
+        self.variant = get_scene(scene)
+        self.robot = robot
+        self.model = build_model(self.variant)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.controller = EndEffectorController(m, robot, control)
+        self.arm_qpos = self.controller.qpos_adr
+        self.arm_dof = self.controller.dof_adr
+        self.finger_qpos = np.array([m.jnt_qposadr[m.joint(robot.prefix + j).id] for j in robot.finger_joints])
+        self.arm_act = np.array([m.actuator(f"{robot.prefix}act_{j}").id for j in robot.arm_joints])
+        self.finger_act = np.array([m.actuator(f"{robot.prefix}act_{j}").id for j in robot.finger_joints])
+        self.art_qpos = np.array([m.jnt_qposadr[m.joint(n).id] for n in ARTICULATIONS])
+        self.art_dof = np.array([m.jnt_dofadr[m.joint(n).id] for n in ARTICULATIONS])
+        self.block_qpos = {b: int(m.jnt_qposadr[m.joint(b).id]) for b in BLOCKS}
+        self.block_dof = {b: int(m.jnt_dofadr[m.joint(b).id]) for b in BLOCKS}
+        self.tcp_site = m.site(robot.prefix + robot.tcp_site).id
+        self._geom_part = self._classify_geoms()
+        self._part_names = np.array(PARTS + ("other",))
+        self._led_geom = m.geom("led").id
+        self._bulb_geom = m.geom("bulb_glass").id
+        self._mat = {n: m.material(n).id for n in ("light_off", "led_on", "bulb_on")}
+        self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        self.gripper_action = 1.0
+        self.led = 0
+        self.bulb = 0
+        self._button_pressed = False
+
+    # ----------------------------------------------------------------- setup
+    def _classify_geoms(self) -> np.ndarray:
+        """Part index of every geom (index into PARTS, len(PARTS) for unknown)."""
+        m = self.model
+        parts = np.full(m.ngeom, len(PARTS), dtype=np.int32)
+        for g in range(m.ngeom):
+            body = m.body(m.geom_bodyid[g]).name
+            name = m.geom(g).name
+            if body.startswith(self.robot.prefix):
+                parts[g] = PARTS.index("robot")
+            elif body in BLOCKS:
+                parts[g] = PARTS.index(body)
+            else:
+                head = name.split("_")[0] if name else ""
+                if head in PARTS:
+                    parts[g] = PARTS.index(head)
+        return parts
+
+    # ----------------------------------------------------------------- stepping
+    def step(self, action: np.ndarray, absolute: bool = False) -> None:
+        """Apply one control step. ``action`` is 7-D, already validated and clipped."""
+        if absolute:
+            self.controller.apply_absolute(action[:3], action[3:6])
+        else:
+            self.controller.apply_relative(action[:6])
+        q = self.controller.solve()
+        self.gripper_action = 1.0 if action[6] > 0 else -1.0
+        ctrl = self.data.ctrl
+        ctrl[self.arm_act] = q
+        force = self.robot.open_force if self.gripper_action > 0 else -self.robot.close_force
+        ctrl[self.finger_act] = force
+        mujoco.mj_step(self.model, self.data, nstep=SUBSTEPS)
+        self._update_lights()
+
+    def _update_lights(self) -> None:
+        qpos = self.data.qpos
+        self.bulb = int(qpos[self.art_qpos[3]] > SWITCH_THRESHOLD)
+        pressed = bool(qpos[self.art_qpos[2]] > BUTTON_THRESHOLD)
+        if pressed and not self._button_pressed:
+            self.led ^= 1
+        self._button_pressed = pressed
+        self._apply_light_materials()
+
+    def _apply_light_materials(self) -> None:
+        self.model.geom_matid[self._led_geom] = self._mat["led_on" if self.led else "light_off"]
+        self.model.geom_matid[self._bulb_geom] = self._mat["bulb_on" if self.bulb else "light_off"]
+
+    # ----------------------------------------------------------------- observations
+    def robot_obs(self) -> np.ndarray:
+        """The 15-D robot observation (see :mod:`nvs_envs.state`)."""
+        d = self.data
+        out = np.empty(ROBOT_OBS_DIM)
+        out[0:3] = d.site_xpos[self.tcp_site]
+        out[3:6] = mat_to_euler(d.site_xmat[self.tcp_site])
+        out[6] = d.qpos[self.finger_qpos].sum()
+        out[7:14] = self.robot.to_calvin_joints(d.qpos[self.arm_qpos])
+        out[14] = self.gripper_action
+        return out
+
+    def scene_obs(self) -> np.ndarray:
+        """The 24-D scene observation (see :mod:`nvs_envs.state`)."""
+        d = self.data
+        out = np.empty(SCENE_OBS_DIM)
+        out[0:4] = d.qpos[self.art_qpos]
+        out[LIGHTBULB] = self.bulb
+        out[LED] = self.led
+        for b in BLOCKS:
+            adr = self.block_qpos[b]
+            sl = block_slice(b)
+            out[sl.start:sl.start + 3] = d.qpos[adr:adr + 3]
+            out[sl.start + 3:sl.stop] = quat_to_euler(d.qpos[adr + 3:adr + 7])
+        return out
+
+    def contacts(self) -> dict[str, frozenset[str]]:
+        """Parts touching each block and the robot (gap below 1 mm counts as touching)."""
+        d = self.data
+        n = d.ncon
+        out: dict[str, set[str]] = {b: set() for b in BLOCKS}
+        out["robot"] = set()
+        if n:
+            geoms = d.contact.geom[:n]
+            close = d.contact.dist[:n] < CONTACT_TOLERANCE
+            pa = self._geom_part[geoms[close, 0]]
+            pb = self._geom_part[geoms[close, 1]]
+            names = self._part_names
+            for a, b in zip(names[pa], names[pb]):
+                if a in out and a != b:
+                    out[a].add(b)
+                if b in out and a != b:
+                    out[b].add(a)
+        return {k: frozenset(v) for k, v in out.items()}
+
+    def snapshot(self) -> DeskSnapshot:
+        """State vectors, contacts and block motion of this instant (for task oracles)."""
+        d = self.data
+        quat = {b: d.qpos[self.block_qpos[b] + 3:self.block_qpos[b] + 7].copy() for b in BLOCKS}
+        # free-joint qvel: linear velocity (world) then angular velocity (local frame)
+        vel = {b: d.qvel[self.block_dof[b]:self.block_dof[b] + 6].copy() for b in BLOCKS}
+        return DeskSnapshot(self.robot_obs(), self.scene_obs(), self.contacts(), quat, vel)
+
+    # ----------------------------------------------------------------- state I/O
+    def get_state(self) -> SimState:
+        """A copy of the full state (physics, controller, lights)."""
+        size = mujoco.mj_stateSize(self.model, self._state_spec)
+        phys = np.empty(size)
+        mujoco.mj_getState(self.model, self.data, phys, self._state_spec)
+        c = self.controller
+        return SimState(phys, c.target_pos.copy(), c.target_euler.copy(), c.q_des.copy(),
+                        self.gripper_action, self.led, self.bulb, self._button_pressed)
+
+    def set_state(self, state: SimState) -> None:
+        """Restore a state from :meth:`get_state` exactly."""
+        size = mujoco.mj_stateSize(self.model, self._state_spec)
+        if np.shape(state.physics) != (size,):
+            raise InvalidStateError(f"physics state must have {size} values, got {np.shape(state.physics)}")
+        mujoco.mj_setState(self.model, self.data, np.asarray(state.physics, float), self._state_spec)
+        c = self.controller
+        c.target_pos, c.target_euler, c.q_des = (np.array(state.target_pos, float), np.array(state.target_euler, float),
+                                                 np.array(state.q_des, float))
+        self.gripper_action = float(state.gripper_action)
+        self.led, self.bulb, self._button_pressed = int(state.led), int(state.bulb), bool(state.button_pressed)
+        self._sync_actuators()
+        mujoco.mj_forward(self.model, self.data)
+        self._apply_light_materials()
+
+    def set_from_obs(self, robot_obs: np.ndarray, scene_obs: np.ndarray) -> None:
+        """Reset to a (robot_obs, scene_obs) pair, at rest, with the target at the TCP.
+
+        The arm takes the joints of robot_obs, the fingers half the gripper width each; the
+        TCP pose entries are implied by the joints and therefore not used.
+        """
+        robot_obs = _vector(robot_obs, ROBOT_OBS_DIM, "robot_obs")
+        scene_obs = _vector(scene_obs, SCENE_OBS_DIM, "scene_obs")
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        q_arm = np.clip(self.robot.to_model_joints(robot_obs[7:14]), self.controller.lower, self.controller.upper)
+        d.qpos[self.arm_qpos] = q_arm
+        d.qpos[self.finger_qpos] = np.clip(robot_obs[6] / 2.0, 0.0, self.robot.finger_max)
+        lo = m.jnt_range[[m.joint(n).id for n in ARTICULATIONS], 0]
+        hi = m.jnt_range[[m.joint(n).id for n in ARTICULATIONS], 1]
+        d.qpos[self.art_qpos] = np.clip(scene_obs[[SLIDER, DRAWER, BUTTON, SWITCH]], lo, hi)
+        for b in BLOCKS:
+            sl = block_slice(b)
+            adr = self.block_qpos[b]
+            d.qpos[adr:adr + 3] = scene_obs[sl][:3]
+            d.qpos[adr + 3:adr + 7] = euler_to_quat(scene_obs[sl][3:6])
+        self.gripper_action = 1.0 if robot_obs[14] > 0 else -1.0
+        self.led = int(scene_obs[LED] > 0.5)
+        self.bulb = int(d.qpos[self.art_qpos[3]] > SWITCH_THRESHOLD)
+        self._button_pressed = bool(d.qpos[self.art_qpos[2]] > BUTTON_THRESHOLD)
+        self.controller.sync(q_arm)
+        self._sync_actuators()
+        mujoco.mj_forward(m, d)
+        self._apply_light_materials()
+
+    def _sync_actuators(self) -> None:
+        self.data.ctrl[self.arm_act] = self.controller.q_des
+        force = self.robot.open_force if self.gripper_action > 0 else -self.robot.close_force
+        self.data.ctrl[self.finger_act] = force
+
+    def initial_robot_obs(self) -> np.ndarray:
+        """robot_obs of CALVIN's fixed initial arm pose with the gripper open."""
+        q = self.robot.to_model_joints(self.robot.initial_joints)
+        pos, mat = self.controller.fk(q)
+        return np.concatenate([pos, mat_to_euler(mat), [2 * self.robot.finger_max], self.robot.initial_joints, [1.0]])
+
+
+def _vector(x: np.ndarray, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(x, dtype=float)
+    if arr.shape != (n,):
+        raise InvalidStateError(f"{name} must have shape ({n},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InvalidStateError(f"{name} contains NaN or inf")
+    return arr
