@@ -25,13 +25,13 @@
   </default>
 
   <asset>
-    <texture name="floor" type="2d" builtin="checker" width="256" height="256" rgb1="0.92 0.92 0.92" rgb2="0.75 0.75 0.76"/>
+    <texture name="floor" type="2d" builtin="checker" width="64" height="64" rgb1="0.92 0.92 0.92" rgb2="0.75 0.75 0.76"/>
     <material name="floor" texture="floor" texrepeat="6 6"/>
     <!-- desk textures; the builder picks one by scene -->
-    <texture name="wood_A" type="2d" builtin="gradient" mark="random" random="0.25" width="256" height="256" rgb1="0.52 0.31 0.21" rgb2="0.42 0.24 0.16" markrgb="0.34 0.19 0.12"/>
-    <texture name="wood_B" type="2d" builtin="gradient" mark="random" random="0.2" width="256" height="256" rgb1="0.98 0.80 0.58" rgb2="0.93 0.74 0.52" markrgb="0.85 0.64 0.43"/>
-    <texture name="wood_C" type="2d" builtin="checker" mark="random" random="0.3" width="256" height="256" rgb1="0.66 0.45 0.27" rgb2="0.60 0.40 0.24" markrgb="0.48 0.31 0.18"/>
-    <texture name="wood_D" type="2d" builtin="gradient" mark="random" random="0.35" width="256" height="256" rgb1="0.66 0.49 0.33" rgb2="0.57 0.42 0.28" markrgb="0.45 0.32 0.21"/>
+    <texture name="wood_A" type="2d" builtin="gradient" mark="random" random="0.25" width="64" height="64" rgb1="0.52 0.31 0.21" rgb2="0.42 0.24 0.16" markrgb="0.34 0.19 0.12"/>
+    <texture name="wood_B" type="2d" builtin="gradient" mark="random" random="0.2" width="64" height="64" rgb1="0.98 0.80 0.58" rgb2="0.93 0.74 0.52" markrgb="0.85 0.64 0.43"/>
+    <texture name="wood_C" type="2d" builtin="checker" mark="random" random="0.3" width="64" height="64" rgb1="0.66 0.45 0.27" rgb2="0.60 0.40 0.24" markrgb="0.48 0.31 0.18"/>
+    <texture name="wood_D" type="2d" builtin="gradient" mark="random" random="0.35" width="64" height="64" rgb1="0.66 0.49 0.33" rgb2="0.57 0.42 0.28" markrgb="0.45 0.32 0.21"/>
     <material name="desk" texture="wood_D" texrepeat="3 3" specular="0.1"/>
     <material name="metal" rgba="0.35 0.36 0.38 1" specular="0.4"/>
     <material name="light_off" rgba="0.95 0.95 0.95 1" specular="0.3"/>
@@ -106,4 +106,13 @@
     <camera name="static" mode="fixed" fovy="10" pos="2.8715 -2.1666 2.5552"/>
     <camera name="extra" mode="fixed" fovy="45" pos="0 0 2"/>
   </worldbody>
+
+  <!-- The desk is welded to the world, so MuJoCo's parent filter does not separate it from
+       its moving parts: their joints, not contacts, keep them in place. -->
+  <contact>
+    <exclude body1="desk" body2="drawer"/>
+    <exclude body1="desk" body2="slider"/>
+    <exclude body1="desk" body2="button"/>
+    <exclude body1="desk" body2="switch"/>
+  </contact>
 </mujoco>

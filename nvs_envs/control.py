@@ -23,7 +23,7 @@ class ControlConfig:
 
     pos_step: float = 0.02  # metres per unit of relative action
     rot_step: float = 0.05  # radians per unit of relative action
-    ik_iterations: int = 4
+    ik_iterations: int = 3
     ik_damping: float = 0.03  # lambda of damped least squares
     posture_gain: float = 0.1
     max_joint_step: float = 0.3  # rad per IK iteration

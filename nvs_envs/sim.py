@@ -68,7 +68,7 @@ class DeskSim:
         self.block_dof = {b: int(m.jnt_dofadr[m.joint(b).id]) for b in BLOCKS}
         self.tcp_site = m.site(robot.prefix + robot.tcp_site).id
         self._geom_part = self._classify_geoms()
-        self._part_names = np.array(PARTS + ("other",))
+        self._part_names = PARTS + ("other",)
         self._led_geom = m.geom("led").id
         self._bulb_geom = m.geom("bulb_glass").id
         self._mat = {n: m.material(n).id for n in ("light_off", "led_on", "bulb_on")}
@@ -160,10 +160,9 @@ class DeskSim:
         if n:
             geoms = d.contact.geom[:n]
             close = d.contact.dist[:n] < CONTACT_TOLERANCE
-            pa = self._geom_part[geoms[close, 0]]
-            pb = self._geom_part[geoms[close, 1]]
             names = self._part_names
-            for a, b in zip(names[pa], names[pb]):
+            pairs = zip(self._geom_part[geoms[close, 0]].tolist(), self._geom_part[geoms[close, 1]].tolist())
+            for a, b in ((names[i], names[j]) for i, j in pairs):
                 if a in out and a != b:
                     out[a].add(b)
                 if b in out and a != b:

@@ -1,1 +1,5 @@
-"""envs"""
+"""Gymnasium environments of the desk."""
+
+from nvs_envs.envs.desk_env import CameraInfo, DeskEnv
+
+__all__ = ["CameraInfo", "DeskEnv"]

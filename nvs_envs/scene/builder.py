@@ -73,6 +73,51 @@ def _static_desk(desk: mujoco.MjsBody, v: SceneVariant) -> None:
     _box(desk, "desk_apron_r", (dx + 0.234, -0.18, 0.30), (0.44, -0.16, z0))
 
 
+_BOX_FACES = [  # (normal axis, sign) of the six faces
+    (0, 1), (0, -1), (1, 1), (1, -1), (2, 1), (2, -1)]
+
+
+def _merge_boxes(spec: mujoco.MjSpec, body: mujoco.MjsBody, name: str, material: str) -> None:
+    """Replace the visible boxes of ``body`` with ``material`` by one textured visual mesh.
+
+    The CPU renderer pays about 60 microseconds per drawn geom whatever its size, so the
+    desk's 30-odd boxes drawn as one mesh make a frame several times cheaper. The boxes stay
+    as invisible collision geoms (group 3) so contacts still tell the parts apart.
+    """
+    from nvs_envs.rotations import quat_to_mat
+
+    verts, faces, uvs = [], [], []
+    for geom in body.geoms:
+        if geom.type != mujoco.mjtGeom.mjGEOM_BOX or geom.material != material or geom.group != 0:
+            continue
+        rot = quat_to_mat(geom.quat)
+        size, pos = np.asarray(geom.size, float), np.asarray(geom.pos, float)
+        for axis, sign in _BOX_FACES:
+            u, w = [a for a in range(3) if a != axis]
+            corners = []
+            for cu, cw in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+                c = np.zeros(3)
+                c[axis], c[u], c[w] = sign * size[axis], cu * size[u], cw * size[w]
+                corners.append(pos + rot @ c)
+            base = len(verts)
+            verts.extend(corners)
+            uvs.extend([(c[u], c[w]) for c in corners])
+            tri = [(0, 1, 2), (0, 2, 3)]
+            normal = rot[:, axis] * sign
+            if np.dot(np.cross(corners[1] - corners[0], corners[2] - corners[0]), normal) < 0:
+                tri = [(0, 2, 1), (0, 3, 2)]  # wind counter-clockwise seen from outside
+            faces.extend([(base + a, base + b, base + c) for a, b, c in tri])
+        geom.group = 3
+    if not verts:
+        return
+    mesh = spec.add_mesh(name=name)
+    mesh.uservert = np.asarray(verts).ravel().tolist()
+    mesh.userface = np.asarray(faces).ravel().tolist()
+    mesh.usertexcoord = np.asarray(uvs).ravel().tolist()
+    body.add_geom(name=f"{name}_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, material=material,
+                  contype=0, conaffinity=0, density=0.0, group=0)
+
+
 def _set_x(obj, x: float) -> None:
     pos = list(obj.pos)
     pos[0] = x
@@ -117,6 +162,9 @@ def desk_spec(scene: str | SceneVariant = "D", robot: RobotSpec = RobotSpec()) -
     for block in BLOCKS:
         spec.geom(block).size = list(v.block_half_size(block))
     spec.material("desk").textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = v.texture
+
+    for body, material in (("desk", "desk"), ("drawer", "desk"), ("drawer", "metal"), ("slider", "metal")):
+        _merge_boxes(spec, spec.body(body), f"{body}_{material}_mesh", material)
 
     cam = spec.camera("static")
     cam.pos = list(STATIC_CAMERA["eye"])

@@ -7,7 +7,7 @@ rest of the package only sees :class:`RobotSpec` (names, limits, joint offsets) 
 The shipped model (from the Franka kitchen) uses frames for links 6 and 7 that are turned by
 pi/2 and pi/4 about their joint axes with respect to the Franka/CALVIN convention, so model
 joint = CALVIN joint - offset. The visual meshes (about 136k triangles) are decimated to about
-9k at build time, which makes CPU rendering several times faster.
+5k at build time, which makes CPU rendering several times faster.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ class RobotSpec:
     # Gripper forces (N) per finger: weak when opening, strong when closing.
     open_force: float = 20.0
     close_force: float = 60.0
-    visual_faces: int = 9000  # total triangle budget of the decimated visual meshes
+    visual_faces: int = 5000  # total triangle budget of the decimated visual meshes
     arm_kp: tuple[float, ...] = field(default=(3000.0, 3000.0, 3000.0, 3000.0, 600.0, 600.0, 600.0))
     arm_damping: tuple[float, ...] = field(default=(80.0, 80.0, 80.0, 80.0, 12.0, 12.0, 12.0))
     arm_forcelimit: tuple[float, ...] = field(default=(87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0))

@@ -1,0 +1,91 @@
+"""Start-state samplers: CALVIN's default reset and concrete states for a symbolic state.
+
+Blocks are placed on their surface at a uniform position and yaw and resampled until no two
+blocks on the same surface touch (their bounding circles are apart).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nvs_envs.scene.variants import BLOCKS, SceneVariant
+from nvs_envs.state import BUTTON, DRAWER, LED, LIGHTBULB, SCENE_OBS_DIM, SLIDER, SWITCH, block_slice
+
+# Block centres start 0.2 mm into their support so that the contact is there from the first
+# step (MuJoCo reports contacts only below zero distance when geoms have no margin).
+SINK = 0.0002
+SPAWN_Z = 0.46 - SINK  # block-centre height on the work surface and the shelf
+DRAWER_OPEN = 0.22
+SWITCH_TOP = 0.088
+DRAWER_FLOOR_Z = 0.28
+SURFACES = ("table", "slider_left", "slider_right")
+MAX_TRIES = 1000
+
+
+def _radius(variant: SceneVariant, block: str) -> float:
+    hx, hy, _ = variant.block_half_size(block)
+    return float(np.hypot(hx, hy))
+
+
+def drawer_box(variant: SceneVariant) -> tuple[float, float, float, float]:
+    """Spawn area (x_lo, x_hi, y_lo, y_hi) in the exposed part of the fully open drawer."""
+    return (variant.drawer_x - 0.16, variant.drawer_x + 0.16, -0.34, -0.24)
+
+
+def articulations(variant: SceneVariant, *, slider_left: bool, drawer_open: bool, bulb: bool, led: bool) -> np.ndarray:
+    """scene_obs[0:6] for discrete door, drawer and light states."""
+    out = np.zeros(6)
+    out[SLIDER] = variant.slider_travel if slider_left else 0.0
+    out[DRAWER] = DRAWER_OPEN if drawer_open else 0.0
+    out[BUTTON] = 0.0
+    out[SWITCH] = SWITCH_TOP if bulb else 0.0
+    out[LIGHTBULB] = float(bulb)
+    out[LED] = float(led)
+    return out
+
+
+def place_blocks(variant: SceneVariant, rng: np.random.Generator, locations: dict[str, str],
+                 scene_obs: np.ndarray, yaw_range: tuple[float, float] = (-np.pi, np.pi)) -> None:
+    """Write block poses into ``scene_obs`` for locations in table / slider_* / drawer / stacked_top.
+
+    ``stacked_top`` blocks go on the block whose location is ``stacked_bottom``; ``grasped``
+    blocks are left for the caller (they need the gripper). Raises RuntimeError if no
+    collision-free placement is found.
+    """
+    boxes = dict(variant.spawn_surfaces)
+    boxes["drawer"] = drawer_box(variant)
+    floor_z = {"table": SPAWN_Z, "slider_left": SPAWN_Z, "slider_right": SPAWN_Z, "drawer": DRAWER_FLOOR_Z + 0.02 - SINK}
+    flat = [b for b in BLOCKS if locations[b] in boxes]
+    for _ in range(MAX_TRIES):
+        pos = {}
+        for b in flat:
+            x0, x1, y0, y1 = boxes[locations[b]]
+            pos[b] = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
+        if all(
+            locations[a] != locations[b] or np.linalg.norm(pos[a] - pos[b]) > _radius(variant, a) + _radius(variant, b) + 0.005
+            for i, a in enumerate(flat) for b in flat[i + 1:]
+        ):
+            break
+    else:
+        raise RuntimeError(f"no collision-free block placement found for {locations}")
+    for b in flat:
+        sl = block_slice(b)
+        scene_obs[sl] = [pos[b][0], pos[b][1], floor_z[locations[b]], 0.0, 0.0, rng.uniform(*yaw_range)]
+    bottom = [b for b in BLOCKS if locations[b] == "stacked_bottom"]
+    for b in BLOCKS:
+        if locations[b] == "stacked_bottom":
+            x0, x1, y0, y1 = boxes["table"]
+            scene_obs[block_slice(b)] = [rng.uniform(x0 + 0.03, x1 - 0.03), rng.uniform(y0, y1), SPAWN_Z, 0, 0,
+                                         rng.uniform(*yaw_range)]
+    for b in BLOCKS:
+        if locations[b] == "stacked_top":
+            base = scene_obs[block_slice(bottom[0])]
+            scene_obs[block_slice(b)] = [base[0], base[1], base[2] + 0.04 - SINK, 0, 0, base[5] + rng.uniform(-0.2, 0.2)]
+
+
+def default_scene_obs(variant: SceneVariant, rng: np.random.Generator) -> np.ndarray:
+    """CALVIN's default reset: doors, button, switch at 0, lights off, blocks on random surfaces."""
+    scene_obs = np.zeros(SCENE_OBS_DIM)
+    locations = {b: SURFACES[int(rng.integers(len(SURFACES)))] for b in BLOCKS}
+    place_blocks(variant, rng, locations, scene_obs)
+    return scene_obs
