@@ -8,9 +8,14 @@ task for single-task RL, e.g. ``nvs_envs/OpenDrawer-v0``. All take ``scene`` ("A
 
 from __future__ import annotations
 
-from gymnasium.envs.registration import register, registry
+import os
 
-from nvs_envs.tasks import TASK_NAMES
+# Headless rendering by default; must be set before mujoco's GL module is first imported.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from gymnasium.envs.registration import register, registry  # noqa: E402
+
+from nvs_envs.tasks import TASK_NAMES  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -77,7 +77,13 @@ class Renderer:
         w, h = self._model.vis.global_.offwidth, self._model.vis.global_.offheight
         self._gl = gl_context.GLContext(w, h)
         self._gl.make_current()
-        self._ctx = mujoco.MjrContext(self._model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        try:
+            self._ctx = mujoco.MjrContext(self._model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        except mujoco.FatalError as exc:
+            raise RuntimeError(
+                f"could not create an OpenGL context with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}; "
+                "set MUJOCO_GL=egl (or osmesa) before importing mujoco, and install libEGL (Debian: libegl1)"
+            ) from exc
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
         self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
         self._scene = mujoco.MjvScene(self._model, maxgeom=1000)

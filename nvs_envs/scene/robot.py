@@ -167,6 +167,8 @@ def panda_spec(robot: RobotSpec = RobotSpec()) -> mujoco.MjSpec:
                 geom.solimp = [0.95, 0.99, 0.001, 0.5, 2.0]
                 geom.margin = 0.0
 
+    for site in list(spec.sites):  # the shipped model's visible end-effector marker
+        spec.delete(site)
     hand = spec.body(robot.hand_body)
     hand_rot = [np.cos(-np.pi / 8), 0.0, 0.0, np.sin(-np.pi / 8)]  # Rz(-pi/4): Franka hand frame
     hand.add_site(name=robot.tcp_site, pos=[0, 0, robot.tcp_offset], quat=hand_rot, size=[0.005, 0, 0],
