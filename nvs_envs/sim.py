@@ -110,6 +110,9 @@ class DeskSim:
         force = self.robot.open_force if self.gripper_action > 0 else -self.robot.close_force
         ctrl[self.finger_act] = force
         mujoco.mj_step(self.model, self.data, nstep=SUBSTEPS)
+        # mj_step leaves poses and contacts from before its last integration: refresh them so
+        # observations, images and contact sets all describe the state that is returned.
+        mujoco.mj_fwdPosition(self.model, self.data)
         self._update_lights()
 
     def _update_lights(self) -> None:

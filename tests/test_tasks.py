@@ -151,10 +151,9 @@ def _push_into_drawer_cases() -> Iterator[Case]:
     yield Case(name, start, snap(pos=inside, contacts={"blue_block": {"drawer"}}, drawer=0.22), True, "swept in")
     yield Case(name, start, snap(pos=inside, contacts={"blue_block": {"drawer", "robot"}}, drawer=0.22),
                False, "robot still touches it")
-    yield Case(name, snap(contacts={"blue_block": {"table", "robot"}}), snap(pos=inside, contacts={"blue_block": {"drawer"}}),
-               False, "robot touched it at the start")
-    yield Case(name, snap(contacts={"blue_block": {"robot"}}), snap(pos=inside, contacts={"blue_block": {"drawer"}}),
-               False, "dropped from the gripper")
+    in_drawer = snap(pos=inside, contacts={"blue_block": {"drawer"}})
+    yield Case(name, snap(contacts={"blue_block": {"table", "robot"}}), in_drawer, False, "robot touched it at the start")
+    yield Case(name, snap(contacts={"blue_block": {"robot"}}), in_drawer, False, "dropped from the gripper")
     yield Case(name, start, snap(contacts={"blue_block": {"table"}}), False, "stayed on the table")
 
 
@@ -179,10 +178,8 @@ def _stack_cases() -> Iterator[Case]:
     yield Case("stack_block", held, snap(pos={"red_block": top["blue_block"]}, contacts=on_top), True, "resting on blue")
     yield Case("stack_block", held, snap(contacts={"red_block": {"blue_block", "table"}}), False, "leaning on the table")
     yield Case("stack_block", held, snap(contacts={"red_block": {"blue_block", "robot"}}), False, "still held")
-    yield Case("stack_block", held, snap(contacts=on_top, vel={"red_block": (0, 0, -1.5, 0, 0, 0)}),
-               False, "still falling")
-    yield Case("stack_block", held, snap(contacts=on_top, vel={"red_block": (0, 0, 0, 0, 1.2, 0)}),
-               False, "still spinning")
+    yield Case("stack_block", held, snap(contacts=on_top, vel={"red_block": (0, 0, -1.5, 0, 0, 0)}), False, "falling")
+    yield Case("stack_block", held, snap(contacts=on_top, vel={"red_block": (0, 0, 0, 0, 1.2, 0)}), False, "spinning")
     yield Case("stack_block", snap(contacts=on_top), snap(contacts=on_top), False, "was already stacked")
 
 
@@ -190,8 +187,8 @@ def _unstack_cases() -> Iterator[Case]:
     stacked = snap(contacts={"red_block": {"blue_block"}, "blue_block": {"red_block", "table"}})
     yield Case("unstack_block", stacked, snap(contacts={"red_block": {"table"}}), True, "put on the table")
     yield Case("unstack_block", stacked, snap(contacts={"red_block": {"robot"}}), True, "lifted off")
-    yield Case("unstack_block", stacked, snap(contacts={"red_block": {"table", "blue_block"}, "blue_block": {"red_block", "table"}}),
-               False, "still touches blue")
+    touching = snap(contacts={"red_block": {"table", "blue_block"}, "blue_block": {"red_block", "table"}})
+    yield Case("unstack_block", stacked, touching, False, "still touches blue")
     yield Case("unstack_block", snap(contacts={"red_block": {"blue_block"}}, vel={"red_block": (2.0, 0, 0, 0, 0, 0)}),
                snap(contacts={"red_block": {"table"}}), False, "top block was moving fast at the start")
     yield Case("unstack_block", snap(contacts={"red_block": {"blue_block", "robot"}}),

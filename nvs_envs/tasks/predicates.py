@@ -210,7 +210,8 @@ def _build() -> dict[str, Task]:
     for where, surface in (("slider", "shelf"), ("drawer", "drawer")):
         tasks.append(Task(
             f"place_in_{where}", 7, "place",
-            f"Put the block the robot holds into the {'uncovered slider compartment' if where == 'slider' else 'open drawer'}. "
+            f"Put the block the robot holds into the "
+            f"{'uncovered slider compartment' if where == 'slider' else 'open drawer'}. "
             f"Starts with one block grasped (after a lift). Succeeds when at the start the robot "
             f"touched exactly one body, a block touching only the robot, and at the end the robot "
             f"no longer touches that block and the block touches '{surface}'.",
