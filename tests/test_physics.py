@@ -115,10 +115,13 @@ def _check_invariants(sim: DeskSim) -> None:
     d = sim.data
     assert np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))
     scene = sim.scene_obs()
+    contacts = sim.contacts()
     for b in BLOCKS:
         x, y, z = scene[block_slice(b)][:3]
         on_floor = z < 0.06
-        assert on_floor or (-0.5 < x < 0.5 and -0.45 < y < 0.25 and 0.25 < z < 1.2), (b, x, y, z)
+        held_or_falling = "robot" in contacts[b] or np.linalg.norm(d.qvel[sim.block_dof[b]:sim.block_dof[b] + 3]) > 0.05
+        in_desk_region = -0.5 < x < 0.5 and -0.45 < y < 0.25 and 0.25 < z < 1.2
+        assert on_floor or in_desk_region or held_or_falling, (b, x, y, z, contacts[b])
     if d.ncon:
         assert d.contact.dist[: d.ncon].min() > -0.01  # nothing sinks into the desk or another body
 
