@@ -31,7 +31,6 @@ import gymnasium as gym
 import numpy as np
 
 import nvs_envs  # noqa: F401  (registers the env ids)
-from nvs_envs.cameras import ensure_gl_backend
 from nvs_envs.nvs import RenderBackend, ViewpointConfig, WarpBackend, WarpConfig, select_viewpoint
 
 SETTINGS: tuple[float | str, ...] = (0.0, 10.0, 20.0, 30.0, 40.0, "adaptive")
@@ -157,7 +156,6 @@ def main() -> None:
     args = parser.parse_args()
     if args.states < 1 or args.stride < 1 or args.hold < 1 or args.examples < 1:
         parser.error("--states, --stride, --hold and --examples must be >= 1")
-    ensure_gl_backend()
     start = time.perf_counter()
     samples = collect(args.states, args.stride, args.hold, args.scene, args.seed,
                       WarpBackend(WarpConfig(splat=args.splat)))

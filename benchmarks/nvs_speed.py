@@ -28,7 +28,6 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 import nvs_envs  # noqa: E402,F401  (registers the env ids)
-from nvs_envs.cameras import ensure_gl_backend  # noqa: E402
 from nvs_envs.nvs import ViewpointConfig, make_backend, select_viewpoint  # noqa: E402
 
 
@@ -51,7 +50,6 @@ def main() -> None:
     args = parser.parse_args()
     if args.states < 1 or args.repeats < 1:
         parser.error("--states and --repeats must be >= 1")
-    ensure_gl_backend()
     cv2.setNumThreads(1)
     env = gym.make("nvs_envs/Desk-v0", obs_mode="state")
     unwrapped = env.unwrapped

@@ -47,11 +47,6 @@ def camera_pose(data: mujoco.MjData, cam_id: int) -> np.ndarray:
     return pose
 
 
-def ensure_gl_backend() -> None:
-    """Default to EGL (headless GPU or Mesa) unless the user chose a backend."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
-
-
 class Renderer:
     """Offscreen renderer that reads RGB and depth from one pass, for any camera and size.
 
@@ -71,8 +66,7 @@ class Renderer:
         self._buffers: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
 
     def _init(self) -> None:
-        ensure_gl_backend()
-        from mujoco import gl_context  # imported late: it reads MUJOCO_GL at import time
+        from mujoco import gl_context  # reads MUJOCO_GL, which nvs_envs/__init__ defaults to egl
 
         w, h = self._model.vis.global_.offwidth, self._model.vis.global_.offheight
         self._gl = gl_context.GLContext(w, h)

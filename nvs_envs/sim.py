@@ -64,6 +64,7 @@ class DeskSim:
         self.finger_act = np.array([m.actuator(f"{robot.prefix}act_{j}").id for j in robot.finger_joints])
         self.art_qpos = np.array([m.jnt_qposadr[m.joint(n).id] for n in ARTICULATIONS])
         self.art_dof = np.array([m.jnt_dofadr[m.joint(n).id] for n in ARTICULATIONS])
+        self.art_range = m.jnt_range[[m.joint(n).id for n in ARTICULATIONS]].copy()
         self.block_qpos = {b: int(m.jnt_qposadr[m.joint(b).id]) for b in BLOCKS}
         self.block_dof = {b: int(m.jnt_dofadr[m.joint(b).id]) for b in BLOCKS}
         self.tcp_site = m.site(robot.prefix + robot.tcp_site).id
@@ -218,9 +219,7 @@ class DeskSim:
         q_arm = np.clip(self.robot.to_model_joints(robot_obs[7:14]), self.controller.lower, self.controller.upper)
         d.qpos[self.arm_qpos] = q_arm
         d.qpos[self.finger_qpos] = np.clip(robot_obs[6] / 2.0, 0.0, self.robot.finger_max)
-        lo = m.jnt_range[[m.joint(n).id for n in ARTICULATIONS], 0]
-        hi = m.jnt_range[[m.joint(n).id for n in ARTICULATIONS], 1]
-        d.qpos[self.art_qpos] = np.clip(scene_obs[[SLIDER, DRAWER, BUTTON, SWITCH]], lo, hi)
+        d.qpos[self.art_qpos] = np.clip(scene_obs[[SLIDER, DRAWER, BUTTON, SWITCH]], *self.art_range.T)
         for b in BLOCKS:
             sl = block_slice(b)
             adr = self.block_qpos[b]

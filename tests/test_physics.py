@@ -10,7 +10,7 @@ import nvs_envs  # noqa: F401
 from nvs_envs.scene.variants import BLOCKS, SCENES
 from nvs_envs.sim import DeskSim
 from nvs_envs.envs.reset import default_scene_obs
-from nvs_envs.state import BUTTON, DRAWER, LED, LIGHTBULB, SLIDER, SWITCH, block_slice
+from nvs_envs.state import BUTTON, DRAWER, LED, LIGHTBULB, SLIDER, block_slice
 
 IDLE = np.array([0, 0, 0, 0, 0, 0, 1.0])
 

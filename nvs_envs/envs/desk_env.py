@@ -34,7 +34,6 @@ OBS_MODES = ("rgb", "rgbd", "state")
 ACTION_MODES = ("relative", "absolute")
 REWARDS = ("sparse", "shaped")
 RESET_OPTIONS = ("robot_obs", "scene_obs", "task", "sim_state")
-EP_LEN = 360
 MAX_INSTRUCTION = 128
 
 
@@ -143,7 +142,7 @@ class DeskEnv(gym.Env):
             task = choices[int(self.np_random.integers(len(choices)))]
         self.current_task = task
         self.instruction = sample_phrasing(task, self.np_random, split=self.phrasing)
-        return self._observation(), self._info(False)
+        return self._observation(self._start), self._info(False)
 
     def step(self, action):
         act = self._validate_action(action)
@@ -155,7 +154,7 @@ class DeskEnv(gym.Env):
         else:
             reward = float(success)
         terminated = success and self.task is not None
-        return self._observation(), float(reward), terminated, False, self._info(success, now)
+        return self._observation(now), float(reward), terminated, False, self._info(success)
 
     def render(self):
         """Static view with the wrist view beside it (both 200 px high), for videos."""
@@ -230,7 +229,7 @@ class DeskEnv(gym.Env):
             raise InvalidActionError(f"action contains NaN or inf: {arr}")
         return np.clip(arr, self.action_space.low, self.action_space.high)
 
-    def _observation(self) -> dict[str, Any]:
+    def _observation(self, snap: DeskSnapshot) -> dict[str, Any]:
         obs: dict[str, Any] = {}
         if self.obs_mode != "state":
             depth = self.obs_mode == "rgbd"
@@ -238,13 +237,13 @@ class DeskEnv(gym.Env):
             obs["rgb_gripper"], dg = self.render_named("gripper", depth)
             if depth:
                 obs["depth_static"], obs["depth_gripper"] = ds, dg
-        obs["robot_obs"] = self.sim.robot_obs().astype(np.float32)
-        obs["scene_obs"] = self.sim.scene_obs().astype(np.float32)
+        obs["robot_obs"] = snap.robot_obs.astype(np.float32)
+        obs["scene_obs"] = snap.scene_obs.astype(np.float32)
         if self.language:
             obs["instruction"] = self.instruction
         return obs
 
-    def _info(self, success: bool, now: DeskSnapshot | None = None) -> dict[str, Any]:
+    def _info(self, success: bool) -> dict[str, Any]:
         return {"is_success": bool(success), "task": self.current_task, "instruction": self.instruction,
                 "scene": self.scene}
 

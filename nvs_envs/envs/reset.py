@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from nvs_envs.scene.variants import BLOCKS, SceneVariant
-from nvs_envs.state import BUTTON, DRAWER, LED, LIGHTBULB, SCENE_OBS_DIM, SLIDER, SWITCH, block_slice
+from nvs_envs.state import DRAWER, LED, LIGHTBULB, SCENE_OBS_DIM, SLIDER, SWITCH, block_slice
 
 # Block centres start 0.2 mm into their support so that the contact is there from the first
 # step (MuJoCo reports contacts only below zero distance when geoms have no margin).
@@ -37,7 +37,6 @@ def articulations(variant: SceneVariant, *, slider_left: bool, drawer_open: bool
     out = np.zeros(6)
     out[SLIDER] = variant.slider_travel if slider_left else 0.0
     out[DRAWER] = DRAWER_OPEN if drawer_open else 0.0
-    out[BUTTON] = 0.0
     out[SWITCH] = SWITCH_TOP if bulb else 0.0
     out[LIGHTBULB] = float(bulb)
     out[LED] = float(led)

@@ -18,9 +18,9 @@ SWITCH_AXIS = np.array([0.0, 0.5, 0.866])
 
 def _handle(task: str, s: DeskSnapshot, v: SceneVariant) -> np.ndarray | None:
     q = s.scene_obs
-    if "drawer" in task and task in ("open_drawer", "close_drawer"):
+    if task in ("open_drawer", "close_drawer"):
         return np.array([v.drawer_x, -0.205 - q[DRAWER], 0.33])
-    if "slider" in task and task.startswith("move"):
+    if task.startswith("move_slider"):
         return np.array([v.slider_x + v.slider_travel / 2 - q[SLIDER], -0.03, 0.535])
     if task.endswith("led"):
         return np.array([v.button_x, -0.12, 0.472 - q[BUTTON]])

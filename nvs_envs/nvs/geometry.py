@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nvs_envs.rotations import rotation_angle
+
 MAX_ELEVATION_DEG = 89.0  # beyond this the look-at "up" degenerates (camera above the pivot)
 
 
@@ -125,8 +127,7 @@ def relative_pose(source_cam_to_world: np.ndarray, novel_cam_to_world: np.ndarra
 
 def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
     """Angle (degrees) of the rotation taking ``R_a`` to ``R_b``."""
-    c = (np.trace(np.asarray(R_a).T @ np.asarray(R_b)) - 1.0) / 2.0
-    return float(np.rad2deg(np.arccos(np.clip(c, -1.0, 1.0))))
+    return float(np.rad2deg(rotation_angle(np.asarray(R_a).T @ np.asarray(R_b))))
 
 
 def project(points_cam: np.ndarray, K: np.ndarray) -> np.ndarray:
