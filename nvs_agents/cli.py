@@ -44,7 +44,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="NVSPolicy: the novel-view angle setting of the data ('adaptive' or degrees); "
                         "default: read from the dataset's collection config")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--scenes", type=_scenes, default=None,
+                   help="train only on episodes of these scenes, e.g. D (D->D) or A,B,C (ABC->D); default: all")
+    p.add_argument("--vae-from", default=None, metavar="CHECKPOINT",
+                   help="NVSPolicy variants: start from this run's trained VAE instead of training one")
     return p
+
+
+def _scenes(text: str) -> list[str]:
+    scenes = [s.strip() for s in text.split(",") if s.strip()]
+    if not scenes:
+        raise argparse.ArgumentTypeError("give at least one scene, e.g. D or A,B,C")
+    return scenes
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -64,7 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     try:
         ckpt = train(args.data, args.model, args.preset, args.seed, args.out, args.resume, device=args.device,
-                     preset_overrides={"steps": args.steps} if args.steps else None, model_overrides=model_overrides)
+                     preset_overrides={"steps": args.steps} if args.steps else None, model_overrides=model_overrides,
+                     scenes=args.scenes, vae_from=args.vae_from)
     except (FileExistsError, FileNotFoundError, ValueError, RuntimeError) as exc:
         print(f"nvs-train: {exc}", file=sys.stderr)
         return 2

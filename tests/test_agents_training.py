@@ -14,6 +14,7 @@ from nvs_agents.models import make_model  # noqa: E402
 from nvs_agents.training.checkpoint import (  # noqa: E402
     CheckpointError, build_model, load_checkpoint, save_checkpoint,
 )
+from nvs_agents.models.vae import VAEConfig  # noqa: E402
 from nvs_agents.training.data import Stats, WindowDataset  # noqa: E402
 from nvs_agents.training.trainer import get_preset, train  # noqa: E402
 
@@ -52,6 +53,51 @@ def test_windows_labels_keyframes_and_stats(store):
         WindowDataset(store, ("rgb_depth",), {}, 8, FakeLanguage().encode)
 
 
+class _ArrayStore:
+    """Three 20-frame episodes (D, D, A) whose images encode their frame index, partly annotated."""
+
+    def __init__(self):
+        from agents_fakes import Annotation, Episode
+
+        n = 60
+        self.n_frames = n
+        self.keys = ("rgb_static", "rgb_novel", "rel_actions", "robot_obs", "scene_obs")
+        self.arrays = {"rgb_static": np.broadcast_to(np.arange(n, dtype=np.uint8)[:, None, None, None],
+                                                     (n, 4, 4, 3)).copy(),
+                       "rgb_novel": np.zeros((n, 4, 4, 3), np.uint8),
+                       "rel_actions": np.random.default_rng(0).uniform(-1, 1, (n, 7)).astype(np.float32),
+                       "robot_obs": np.random.default_rng(1).normal(size=(n, 15)).astype(np.float32),
+                       "scene_obs": np.zeros((n, 24), np.float32)}
+        self.episodes = [Episode(0, 0, 20, "D", 0), Episode(1, 20, 40, "D", 1), Episode(2, 40, 60, "A", 2)]
+        # overlapping annotations in episode 0, none over frames 10-14 and 30-39
+        self.annotations = [Annotation(2, 8, "open_drawer", "open the drawer", 0),
+                            Annotation(5, 10, "close_drawer", "close the drawer", 0),
+                            Annotation(22, 30, "turn_on_led", "turn on the led", 1),
+                            Annotation(40, 60, "turn_off_led", "turn off the led", 2)]
+
+    def read(self, key, start, stop):
+        return self.arrays[key][start:stop]
+
+
+def test_windows_load_only_annotated_frames_of_chosen_scenes():
+    store = _ArrayStore()
+    data = WindowDataset(store, ("rgb_static",), {"rgb_static": 4}, 4, FakeLanguage().encode, progress=False,
+                         scenes=["D"], chunk=3)
+    assert data.scenes == ("D",) and data.index.tolist() == [*range(2, 10), *range(22, 30)]
+    np.testing.assert_array_equal(data.frames["rgb_static"][:, 0, 0, 0], data.index)
+    np.testing.assert_array_equal(data.actions, store.arrays["rel_actions"][data.index])
+    np.testing.assert_allclose(data.stats.action_mean, store.arrays["rel_actions"][data.index].mean(0), rtol=1e-5)
+    assert data.bounds.tolist() == [[0, 6], [3, 8], [8, 16]]
+    batch = data.sample(np.random.default_rng(0), 64)
+    for frames, lang, mask in zip(batch["rgb_static"][..., 0, 0, 0], batch["lang"], batch["mask"]):
+        ann = next(a for a in store.annotations if np.allclose(lang, FakeLanguage().encode([a.phrasing])[0]))
+        assert ann.start <= frames[0] and frames[mask].max() < ann.stop  # windows stay in their annotation
+    every = WindowDataset(store, ("rgb_static",), {"rgb_static": 4}, 4, FakeLanguage().encode, progress=False)
+    assert every.scenes == ("A", "D") and len(every.index) == 36
+    with pytest.raises(ValueError, match=r"scenes \['B'\] are not in the dataset"):
+        WindowDataset(store, (), {}, 4, FakeLanguage().encode, progress=False, scenes=["B"])
+
+
 def test_nvspolicy_smoke_run_loss_falls(store, tmp_path):
     ckpt = train(store, "nvspolicy", "smoke", seed=0, out=tmp_path, language=FakeLanguage(), progress=False,
                  preset_overrides={"steps": 30, "vae_steps": 6, "n_pairs": 8, "log_every": 3, "ckpt_every": 30},
@@ -69,6 +115,26 @@ def test_nvspolicy_smoke_run_loss_falls(store, tmp_path):
     model = build_model(payload)
     for k, v in model.state_dict().items():
         torch.testing.assert_close(v, payload["state_dict"][k])
+
+
+def test_ablation_starts_from_a_trained_vae(store, tmp_path):
+    fast = {**FAST, "vae_steps": 3}
+    teacher = train(store, "nvspolicy", "smoke", seed=0, out=tmp_path / "a", language=FakeLanguage(),
+                    progress=False, preset_overrides=fast, model_overrides=SMALL)
+    ckpt = train(store, "nvspolicy_no_ns", "smoke", seed=1, out=tmp_path / "b", language=FakeLanguage(),
+                 progress=False, preset_overrides=fast, model_overrides=SMALL, vae_from=teacher)
+    a, b = load_checkpoint(teacher), load_checkpoint(ckpt)
+    assert b["train"]["steps"] == {"vae": 3, "policy": FAST["steps"]} and b["metadata"]["vae_from"] == str(teacher)
+    assert [r for r in b["train"]["history"] if r["stage"] == "vae"] == \
+        [r for r in a["train"]["history"] if r["stage"] == "vae"]
+    for k in (k for k in a["state_dict"] if k.startswith("vae.")):
+        torch.testing.assert_close(a["state_dict"][k], b["state_dict"][k])  # frozen after the VAE stage
+    with pytest.raises(ValueError, match="no VAE stage"):
+        train(store, "nvspolicy_no_fd", "smoke", out=tmp_path / "c", language=FakeLanguage(), progress=False,
+              preset_overrides=fast, model_overrides=SMALL, vae_from=teacher)
+    with pytest.raises(ValueError, match="same config"):
+        train(store, "nvspolicy_no_ns", "smoke", out=tmp_path / "d", language=FakeLanguage(), progress=False,
+              preset_overrides=fast, model_overrides={**SMALL, "vae": VAEConfig(s_dim=8)}, vae_from=teacher)
 
 
 def test_deterministic_and_resumable(store, tmp_path):

@@ -4,7 +4,9 @@
 model needs (images resized to the model's sizes with ``cv2.INTER_AREA``, the same function
 the agent uses), the relative actions and robot states, and then serves random windows from
 memory: a window of ``L`` consecutive frames inside one language annotation (a shorter
-annotation is padded with its last frame and masked). Per frame it also derives SPIL's
+annotation is padded with its last frame and masked). Only the frames that some annotation
+covers are loaded (windows never leave an annotation), optionally only those of episodes in
+given scenes (CALVIN's D->D or ABC->D splits); ``index`` maps them back to dataset frames. Per frame it also derives SPIL's
 meta-skill label (from the episode's actions) and whether ``rgb_novel`` is a real synthesis
 (a keyframe: not all zeros). Normalisation statistics of actions and robot states are
 computed once and travel in the checkpoint.
@@ -91,11 +93,12 @@ class WindowDataset:
         window: frames per window.
         lang_embed: embeds phrasings -> (n, 384), e.g. ``LanguageEncoder.encode``.
         stats: reuse these statistics (a resumed run) instead of computing them.
+        scenes: train only on the annotations of episodes in these scenes (default: all).
     """
 
     def __init__(self, store: Store, frame_keys: Sequence[str], sizes: dict[str, int], window: int,
                  lang_embed: Any, stats: Stats | None = None, skills: SkillLabelConfig = SkillLabelConfig(),
-                 chunk: int = 512, progress: bool = True) -> None:
+                 chunk: int = 512, progress: bool = True, scenes: Sequence[str] | None = None) -> None:
         unknown = [k for k in frame_keys if k not in IMAGE_KEYS]
         if unknown:
             raise ValueError(f"unknown image keys {unknown}; valid: {', '.join(IMAGE_KEYS)}")
@@ -108,32 +111,46 @@ class WindowDataset:
             raise ValueError(f"window must be >= 1, got {window}")
         self.window = window
         n = int(store.n_frames)
-        self.actions = store.read("rel_actions", 0, n).astype(np.float32)
-        self.robot_obs = store.read("robot_obs", 0, n).astype(np.float32)
-        self.stats = stats if stats is not None else Stats.compute(self.actions, self.robot_obs)
-        self.frames: dict[str, np.ndarray] = {}
-        self.keyframe = np.zeros(n, bool)
-        for key in frame_keys:
-            size = sizes[key]
-            arr = np.empty((n, size, size, 3), np.uint8)
-            for start in tqdm(range(0, n, chunk), desc=f"load {key}", disable=not progress, leave=False):
-                stop = min(n, start + chunk)
-                arr[start:stop] = resize_images(store.read(key, start, stop), size)
-            self.frames[key] = arr
-            if key == "rgb_novel":
-                self.keyframe = arr.reshape(n, -1).max(1) > 0
-        self.skill = np.zeros(n, np.int64)
-        self.episode_scene = np.empty(n, dtype=object)
-        for ep in store.episodes:
+        actions = store.read("rel_actions", 0, n).astype(np.float32)
+        robot_obs = store.read("robot_obs", 0, n).astype(np.float32)
+        skill = np.zeros(n, np.int64)
+        scene_of = np.empty(n, dtype=object)
+        for ep in store.episodes:  # labels need whole episodes, so they come before any selection
             sl = slice(int(ep.start), int(ep.stop))
-            self.skill[sl] = label_episode(self.actions[sl], self.robot_obs[sl, 3:6], skills)
-            scene = ep.scene.decode() if isinstance(ep.scene, bytes) else str(ep.scene)
-            self.episode_scene[sl] = scene
+            skill[sl] = label_episode(actions[sl], robot_obs[sl, 3:6], skills)
+            scene_of[sl] = _text(ep.scene)
         anns = [a for a in store.annotations if int(a.stop) > int(a.start)]
         if not anns:
             raise ValueError("the dataset has no language annotations to train on")
-        self.bounds = np.array([(int(a.start), int(a.stop)) for a in anns], np.int64)
-        phrasings = [a.phrasing.decode() if isinstance(a.phrasing, bytes) else str(a.phrasing) for a in anns]
+        if scenes is not None:
+            present = sorted({_text(ep.scene) for ep in store.episodes})
+            unknown = sorted(set(scenes) - set(present))
+            if unknown:
+                raise ValueError(f"scenes {unknown} are not in the dataset; it has {present}")
+            anns = [a for a in anns if scene_of[int(a.start)] in set(scenes)]
+        self.scenes = tuple(sorted({scene_of[int(a.start)] for a in anns}))
+        runs = _merge_ranges([(int(a.start), int(a.stop)) for a in anns])
+        self.index = np.concatenate([np.arange(a, b) for a, b in runs])
+        self.actions, self.robot_obs = actions[self.index], robot_obs[self.index]
+        self.skill, self.episode_scene = skill[self.index], scene_of[self.index]
+        self.stats = stats if stats is not None else Stats.compute(self.actions, self.robot_obs)
+        m = len(self.index)
+        self.frames: dict[str, np.ndarray] = {}
+        self.keyframe = np.zeros(m, bool)
+        pieces = [(a + i, min(b, a + i + chunk)) for a, b in runs for i in range(0, b - a, chunk)]
+        for key in frame_keys:
+            size = sizes[key]
+            arr = np.empty((m, size, size, 3), np.uint8)
+            at = 0
+            for a, b in tqdm(pieces, desc=f"load {key}", disable=not progress, leave=False):
+                arr[at:at + b - a] = resize_images(store.read(key, a, b), size)
+                at += b - a
+            self.frames[key] = arr
+            if key == "rgb_novel":
+                self.keyframe = arr.reshape(m, -1).max(1) > 0
+        local = np.searchsorted(self.index, [int(a.start) for a in anns])
+        self.bounds = np.stack([local, local + [int(a.stop) - int(a.start) for a in anns]], 1).astype(np.int64)
+        phrasings = [_text(a.phrasing) for a in anns]
         unique = sorted(set(phrasings))
         table = np.asarray(lang_embed(unique), np.float32)
         index = {p: i for i, p in enumerate(unique)}
@@ -169,6 +186,21 @@ class WindowDataset:
         batch.update(actions=self.actions[idx], skill=self.skill[idx], keyframe=self.keyframe[idx], mask=mask,
                      lang=self.lang[which])
         return batch
+
+
+def _text(value: Any) -> str:
+    return value.decode() if isinstance(value, bytes) else str(value)
+
+
+def _merge_ranges(ranges: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """Sorted, disjoint [start, stop) runs covering the union of ``ranges``."""
+    out: list[list[int]] = []
+    for a, b in sorted(ranges):
+        if out and a <= out[-1][1]:
+            out[-1][1] = max(out[-1][1], b)
+        else:
+            out.append([a, b])
+    return [(a, b) for a, b in out]
 
 
 def to_torch(batch: dict[str, np.ndarray], device: torch.device | str) -> dict[str, torch.Tensor]:

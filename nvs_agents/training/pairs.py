@@ -39,7 +39,7 @@ def collect_view_pairs(data: WindowDataset, store: Any, n_pairs: int, rng: np.ra
     if n_pairs < 2:
         raise ValueError(f"n_pairs must be >= 2, got {n_pairs}")
     viewpoint = ViewpointConfig(angle=angle)
-    scene_obs = store.read("scene_obs", 0, data.n_frames)
+    scene_obs = store.read("scene_obs", 0, int(store.n_frames))[data.index]
     envs: dict[str, DeskEnv] = {}
     out = np.empty((n_pairs, 2, size, size, 3), np.uint8)
     try:
@@ -47,7 +47,9 @@ def collect_view_pairs(data: WindowDataset, store: Any, n_pairs: int, rng: np.ra
             t = int(rng.integers(data.n_frames))
             scene = data.episode_scene[t] or "D"
             env = envs.get(scene) or envs.setdefault(scene, DeskEnv(scene=scene, obs_mode="state"))
-            env.reset(options={"robot_obs": data.robot_obs[t], "scene_obs": scene_obs[t]})
+            # a task is named only to skip the env's draw of a feasible one: mid-grasp frames can
+            # have none, and only the rendered state matters here
+            env.reset(options={"robot_obs": data.robot_obs[t], "scene_obs": scene_obs[t], "task": "turn_on_led"})
             if rng.random() < static_fraction:
                 a, b = _static_pair(env, rng, viewpoint)
             else:

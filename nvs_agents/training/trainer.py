@@ -188,6 +188,22 @@ def param_groups(module: torch.nn.Module) -> list[list[torch.nn.Parameter]]:
     return [g for g in groups if g]
 
 
+def _take_vae(model: PolicyModel, path: str | Path) -> dict[str, Any]:
+    """Load the trained VAE of checkpoint ``path`` into ``model``; its VAE steps and curve rows."""
+    if not model.uses_latents:
+        raise ValueError(f"{model.name} with this config has no VAE stage to take from {path}")
+    payload = load_checkpoint(path, expect_model=model.name)
+    source = build_model(payload)
+    done = int(payload["train"].get("steps", {}).get("vae", 0))
+    if not source.uses_latents or source.config.vae != model.config.vae:  # type: ignore[attr-defined]
+        raise ValueError(f"{path} has no VAE of the same config to start from")
+    if done < 1:
+        raise ValueError(f"{path} has not trained its VAE yet")
+    model.vae.load_state_dict(source.vae.state_dict())  # type: ignore[attr-defined]
+    rows = [r for r in payload["train"].get("history", []) if r["stage"] == "vae"]
+    return {"steps": done, "history": rows}
+
+
 def _encode_frames(model: PolicyModel, data: WindowDataset, device: torch.device, progress: bool,
                    batch: int = 256) -> None:
     """Replace each image array of ``data`` by the frozen VAE's packed posteriors (``lat_*``)."""
@@ -222,12 +238,16 @@ def _novel_angle(store: Store) -> float | str:
 def train(data: str | Path | Store, variant: str, preset: str = "smoke", seed: int = 0,
           out: str | Path = "runs/train", resume: bool = False, *, language: Any = None,
           device: str | None = None, preset_overrides: dict[str, Any] | None = None,
-          model_overrides: dict[str, Any] | None = None, progress: bool = True) -> Path:
+          model_overrides: dict[str, Any] | None = None, progress: bool = True,
+          scenes: list[str] | None = None, vae_from: str | Path | None = None) -> Path:
     """Train ``variant`` (a key of :data:`nvs_agents.models.VARIANTS`) on a dataset; returns the checkpoint path.
 
     ``data`` is a dataset path or an open store; ``language`` embeds phrasings (default: the
     shared MiniLM encoder); ``model_overrides`` change config fields of a fresh model (e.g.
-    ``novel_angle``; by default it is read from the dataset's collection config).
+    ``novel_angle``; by default it is read from the dataset's collection config); ``scenes``
+    restricts training to episodes of those scenes (a resumed run keeps its own); ``vae_from``
+    is the checkpoint of a run with the same VAE config whose trained VAE a fresh run starts
+    from instead of its own VAE stage (the NVSPolicy ablations that keep the VAE share one).
     """
     if variant not in VARIANTS:
         raise ValueError(f"unknown model {variant!r}; valid: {', '.join(VARIANTS)}")
@@ -244,7 +264,8 @@ def train(data: str | Path | Store, variant: str, preset: str = "smoke", seed: i
         if payload["variant"] != variant:
             raise ValueError(f"{ckpt} trains {payload['variant']!r}, not {variant!r}")
         model = build_model(payload)
-        seed = int(payload["train"].get("seed", seed))  # a resumed run keeps its own seed
+        seed = int(payload["train"].get("seed", seed))  # a resumed run keeps its own seed and scenes
+        scenes = payload["metadata"].get("scenes", scenes)
     else:
         torch.manual_seed(seed)
         overrides = dict(model_overrides or {})
@@ -252,17 +273,23 @@ def train(data: str | Path | Store, variant: str, preset: str = "smoke", seed: i
             overrides.setdefault("novel_angle", _novel_angle(store))
         model = make_model(variant, **overrides)
     model.to(dev)
+    if vae_from is not None and payload is None:
+        vae_state = _take_vae(model, vae_from)
     if language is None:
         from nvs_agents.language import shared_encoder
 
         language = shared_encoder()
     stats = Stats.from_dict(payload["stats"]) if payload else None
     data_set = WindowDataset(store, model.frame_keys(), model.image_sizes(), model.context, language.encode, stats,
-                             progress=progress)
+                             progress=progress, scenes=scenes)
     metadata = {"data": str(data) if isinstance(data, (str, Path)) else repr(data), "n_frames": data_set.n_frames,
-                "n_annotations": len(data_set.bounds)}
+                "n_annotations": len(data_set.bounds), "scenes": list(data_set.scenes)}
     run = _Run(model, variant, p, seed, out, data_set.stats, dev, metadata, payload["train"] if payload else None,
                progress)
+    if vae_from is not None and payload is None:
+        run.state["steps"]["vae"] = vae_state["steps"]
+        run.state["history"] = vae_state["history"]
+        metadata["vae_from"] = str(vae_from)
 
     if model.uses_latents:
         vae = model.vae  # type: ignore[attr-defined]

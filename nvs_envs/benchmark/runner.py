@@ -218,7 +218,13 @@ def _video_for(chain: Chain, video_dir: str | None, video_k: int) -> ChainVideo 
 
 # ----------------------------------------------------------------- workers
 def _worker_main(config: EvalConfig, video_dir: str | None, video_k: int, conn: Connection) -> None:
-    """A worker process: build env and agent, then run the chains the main process sends."""
+    """A worker process: build env and agent, then run the chains the main process sends.
+
+    Workers are the parallelism, so a learned agent's math libraries get one thread each
+    (unless the user set their own): several multi-threaded workers on few cores thrash.
+    """
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(var, "1")  # read when torch is first imported, by the agent below
     try:
         env = make_env(config, render=video_k > 0)
         source = AgentSource(config.agent, env)
