@@ -47,6 +47,30 @@ def test_expert_never_writes_the_simulation():
     np.testing.assert_array_equal(before.target_pos, after.target_pos)
 
 
+def test_a_finished_plan_that_did_not_succeed_is_retried(monkeypatch):
+    from nvs_envs.experts import expert as expert_module
+
+    calls = []
+
+    def plan(m):  # three distinct moves per attempt
+        calls.append(len(calls))
+        for k in range(3):
+            action = np.zeros(7)
+            action[0] = 0.1 * (k + 1)
+            yield action
+
+    monkeypatch.setattr(expert_module, "_plan_for", lambda task: plan)
+    env = DeskEnv(scene="D", obs_mode="state", task="turn_on_led")
+    env.reset(seed=0)
+    ex = make_expert("turn_on_led", env)
+    steps = [ex.act() for _ in range(40)]
+    ours = [i for i, a in enumerate(steps) if np.isclose(a[0], [0.1, 0.2, 0.3]).any() and not a[1:6].any()]
+    settle, n = expert_module.RETRY_SETTLE, expert_module.MAX_ATTEMPTS
+    # the first attempt's moves, then each retry's after the settling hold, then no more plans
+    assert ours == [k * (3 + settle) + j for k in range(n) for j in range(3)]
+    assert len(calls) == n and ex.attempts == n and ex.done
+
+
 def test_view_rejects_other_objects():
     with pytest.raises(TypeError, match="DeskSim or a DeskEnv"):
         DeskView(object())

@@ -20,6 +20,8 @@ from nvs_envs.tasks.language import eval_phrasing, train_phrasings
 from nvs_envs.tasks.predicates import COLOURS, TASK_NAMES, get_task
 
 _NEEDS_HELD = ("place_in_slider", "place_in_drawer", "stack_block")
+MAX_ATTEMPTS = 3  # plans per task: the first and two retries from wherever it left the scene
+RETRY_SETTLE = 8  # steps held still before a retry
 
 
 def _plan_for(task: str) -> Callable[[Motion], Actions]:
@@ -61,22 +63,32 @@ class Expert:
         self.task = task
         self.view = DeskView(env)
         self.motion = Motion(self.view, config, rng)
-        plan = _plan_for(task)
-        self._actions = self._script(plan)
+        self._plan = _plan_for(task)
+        self.attempts = 1
+        self._actions = self._script()
         self.done = False
 
-    def _script(self, plan: Callable[[Motion], Actions]) -> Actions:
+    def _script(self) -> Actions:
+        if self.attempts > 1:
+            # a finished plan that is still asked for actions has not succeeded: let the
+            # scene settle (a released block may still be landing), then plan again from
+            # the state the last attempt left
+            yield from self.motion.hold(RETRY_SETTLE)
         if self.task not in _NEEDS_HELD:
             yield from plans.set_down(self.motion)
-        yield from plan(self.motion)
+        yield from self._plan(self.motion)
 
     def act(self) -> np.ndarray:
-        """The next relative action (float32, shape (7,)); holds still once the plan is over."""
-        if not self.done:
+        """The next relative action (float32, shape (7,)); after :data:`MAX_ATTEMPTS` plans, holds still."""
+        while not self.done:
             try:
                 return np.asarray(next(self._actions), np.float32)
             except StopIteration:
-                self.done = True
+                if self.attempts >= MAX_ATTEMPTS:
+                    self.done = True
+                else:
+                    self.attempts += 1
+                    self._actions = self._script()
         hold = np.zeros(7, np.float32)
         hold[6] = self.motion.gripper
         return hold
