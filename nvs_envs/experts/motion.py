@@ -196,6 +196,32 @@ class Motion:
             last = now
             yield self._emit(self._action(pos, rot, s))
 
+    def lead_push(self, pos: np.ndarray, direction: np.ndarray, lead: float, rot: np.ndarray | None = None, *,
+                  max_steps: int = 60, until: Callable[[], bool] | None = None) -> Actions:
+        """Push along the horizontal unit ``direction`` through ``pos`` (the other two axes are
+        held at ``pos``) with the target kept ``lead`` m ahead of the TCP: a steady push at the
+        speed the arm takes, from which :meth:`brake` stops the hand within a step. Done when
+        ``until()`` holds or after ``max_steps``."""
+        d = np.array([direction[0], direction[1], 0.0]) / np.linalg.norm(direction[:2])
+        pos = np.asarray(pos, float)
+        rot = self._resolve(rot, pos, False)
+        for _ in range(max_steps):
+            if until is not None and until():
+                return
+            tcp = self.view.tcp_pos()
+            along = float((tcp - pos) @ d)
+            yield self._emit(self._action(pos + d * (along + lead), rot, 1.0))
+
+    def brake(self, direction: np.ndarray, back: float = 0.008) -> Actions:
+        """Stop the hand at once: the target jumps to ``back`` m behind the TCP along the
+        horizontal unit ``direction`` (one step, for a target at most 2 cm ahead), so that a
+        block it was pushing slides on alone."""
+        d = np.array([direction[0], direction[1], 0.0]) / np.linalg.norm(direction[:2])
+        target = self.view.target_pos()
+        tcp = self.view.tcp_pos()
+        target -= d * float((target - tcp) @ d + back)
+        yield self._emit(self._action(target, None, 1.0))
+
     def hold(self, steps: int) -> Actions:
         """Keep the target where it is for ``steps`` steps."""
         for _ in range(steps):

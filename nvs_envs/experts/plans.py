@@ -17,7 +17,9 @@ from nvs_envs.experts.motion import (
 from nvs_envs.envs.reset import DRAWER_FLOOR_Z
 from nvs_envs.scene.builder import TABLE_Z
 from nvs_envs.scene.variants import BLOCKS
+from nvs_envs.sim import CONTROL_HZ
 from nvs_envs.state import DRAWER, SLIDER
+from nvs_envs.tasks.predicates import PUSH_MIN_DX
 
 TABLE_TOP = TABLE_Z
 SHELF_TOP = TABLE_Z  # the compartments' floor is level with the work surface
@@ -47,6 +49,13 @@ DRAWER_LEAN = 0.45
 HAND_FIT = 0.225  # m of compartment width a hand closing along x needs
 HANDLE_GRIP_OFFSET = 0.006  # m in front of the door handle's centre line to grip it
 RAKE_TILT = 0.6  # rad the fingers lean toward +y when raking a block forward
+FLICK_FROM = 0.07  # m of push travel after which the steady push turns into a flick
+FLICK_LEAD = 0.02  # m the target leads the TCP in the flick's steady push
+FLICK_SLIDE = 0.8 * 0.051  # m a block slides on alone per (m/s)^2 of speed: 0.8 v^2 / (2 mu g), mu 0.8
+FLICK_MIN_STEP = 0.002  # m per step below which the block is not being pushed along
+FLICK_PAD = 0.002  # m: a step more would take the block this close to the mark: brake
+FLICK_TRIES = 5
+FLICK_RUN_UP = 0.04  # m behind the block a retried flick starts from
 
 
 # --------------------------------------------------------------------------- grasp geometry
@@ -295,19 +304,59 @@ def rotate(m: Motion, block: str, sign: int) -> Actions:
 
 
 def push(m: Motion, block: str, sign: int) -> Actions:
-    """push_<block>_<left|right>: closed fingers behind the block, slide it 0.12 m along x."""
+    """push_<block>_<left|right>: closed fingers behind the block slide it along x past the
+    task's 0.1 m. The last centimetres are a flick: a steady push that brakes hard once the
+    block's slide will carry it over the mark alone, so that the task ends with the fingers
+    off the block (a next task may need a block that only the table touches). A flick that
+    falls short is retried with a run-up; one that would cross in the fingers anyway is cut
+    short, and the retries end pushing it through."""
     v = m.view
     yield from m.lift_clear()
     yield from m.grip(close=True)
     p = v.block_pos(block)
     back = p[0] - sign * (_half_extent(m, block, 0) + 0.03)
     rot = top_down(1.5)
+    z = TABLE_TOP + 0.015
+    ahead = np.array([sign, 0.0])
     yield from m.move(m.jitter([back, p[1], SAFE_Z - 0.05]), rot, max_steps=100, tol=0.01)
-    yield from m.move([back, p[1], TABLE_TOP + 0.015], rot, speed=m.config.fine_speed, max_steps=50)
+    yield from m.move([back, p[1], z], rot, speed=m.config.fine_speed, max_steps=50)
     start_x = p[0]
-    yield from m.push([back + sign * 0.16, p[1], TABLE_TOP + 0.015], rot, max_steps=80,
-                      until=lambda: sign * (v.block_pos(block)[0] - start_x) > 0.115)
+
+    def moved() -> float:
+        return sign * float(v.block_pos(block)[0] - start_x)
+
+    yield from m.push([back + sign * 0.16, p[1], z], rot, max_steps=80, until=lambda: moved() > FLICK_FROM)
+    for attempt in range(FLICK_TRIES):
+        if moved() > PUSH_MIN_DX:
+            break
+        y = v.block_pos(block)[1]
+        if attempt:  # a run-up from behind the block, which lies a little short of the mark
+            behind = v.block_pos(block)[0] - sign * (_half_extent(m, block, 0) + FLICK_RUN_UP)
+            yield from m.move(v.tcp_pos() + [-sign * 0.01, 0.0, 0.05], rot, max_steps=30, tol=0.01)
+            yield from m.move([behind, y, z + 0.05], rot, max_steps=40, tol=0.005)
+            yield from m.move([behind, y, z], rot, speed=m.config.fine_speed, max_steps=40, tol=0.003)
+        yield from m.lead_push([start_x, y, z], ahead, FLICK_LEAD, rot, max_steps=60, until=_flick_braking(moved))
+        yield from m.brake(ahead)
+        yield from m.hold(6)
     yield from m.move(v.tcp_pos() + [-sign * 0.02, 0.0, 0.1], rot, max_steps=30, tol=0.015)
+
+
+def _flick_braking(moved: Callable[[], float]) -> Callable[[], bool]:
+    """When a flick brakes, from the block's push travel ``moved()`` read once a step: when,
+    let go now, it would slide over the mark alone, or when a step more would take it over in
+    the fingers (it then stops short, for another try)."""
+    last = moved()
+
+    def brake() -> bool:
+        nonlocal last
+        d = moved()
+        step, last = d - last, d
+        if step <= FLICK_MIN_STEP:  # not yet moving along with the fingers
+            return False
+        slide = FLICK_SLIDE * (step * CONTROL_HZ) ** 2
+        return d + slide > PUSH_MIN_DX + 0.001 or d + step + FLICK_PAD > PUSH_MIN_DX
+
+    return brake
 
 
 def place(m: Motion, where: str) -> Actions:
