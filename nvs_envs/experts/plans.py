@@ -231,6 +231,8 @@ def set_down(m: Motion) -> Actions:
     block = m.view.held_block()
     if block is None:
         if m.gripper < 0:
+            # up first: fingers opening low beside a block (one just pushed) would shove it
+            yield from m.lift_clear()
             yield from m.grip(close=False)
         return
     yield from m.lift_clear()
