@@ -231,8 +231,11 @@ def set_down(m: Motion) -> Actions:
     block = m.view.held_block()
     if block is None:
         if m.gripper < 0:
-            # up first: fingers opening low beside a block (one just pushed) would shove it
-            yield from m.lift_clear()
+            p = m.view.tcp_pos()
+            if p[1] < CABINET_FRONT_Y and p[2] < TABLE_TOP + 0.05:
+                # up a little first: fingers opening low beside a block (one just pushed)
+                # would shove it
+                yield from m.move(p + [0.0, 0.0, 0.04], max_steps=20, tol=0.01)
             yield from m.grip(close=False)
         return
     yield from m.lift_clear()
