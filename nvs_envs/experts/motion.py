@@ -17,6 +17,7 @@ import numpy as np
 from nvs_envs.experts.view import DeskView
 from nvs_envs.rotations import euler_to_mat, mat_to_euler, wrap_angle
 from nvs_envs.scene.robot import RobotSpec
+from nvs_envs.scene.variants import BLOCKS
 
 Actions = Generator[np.ndarray, None, None]
 OPEN, CLOSE = 1.0, -1.0
@@ -107,6 +108,9 @@ class Motion:
         self.config = config
         self.rng = rng
         self.gripper = OPEN if view.sim.gripper_action > 0 else CLOSE
+        # where the blocks lay when the expert began: its task counts a push from there, also
+        # when a later plan starts from where an earlier one left the block
+        self.start_blocks = {b: view.block_pos(b) for b in BLOCKS}
 
     # ----------------------------------------------------------- helpers
     def jitter(self, pos: np.ndarray, contact: bool = False) -> np.ndarray:

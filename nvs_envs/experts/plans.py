@@ -55,6 +55,7 @@ FLICK_SLIDE = 0.8 * 0.051  # m a block slides on alone per (m/s)^2 of speed: 0.8
 FLICK_MIN_STEP = 0.002  # m per step below which the block is not being pushed along
 FLICK_PAD = 0.002  # m: a step more would take the block this close to the mark: brake
 FLICK_TRIES = 5
+FLICK_HELD_UP = 0.005  # m: a flick moving the block less (or under half the way left) is held up
 FLICK_RUN_UP = 0.04  # m behind the block a retried flick starts from
 
 
@@ -313,8 +314,8 @@ def push(m: Motion, block: str, sign: int) -> Actions:
     task's 0.1 m. The last centimetres are a flick: a steady push that brakes hard once the
     block's slide will carry it over the mark alone, so that the task ends with the fingers
     off the block (a next task may need a block that only the table touches). A flick that
-    falls short is retried with a run-up; one that would cross in the fingers anyway is cut
-    short, and the retries end pushing it through."""
+    would cross in the fingers anyway is cut short and retried with a run-up; a block that
+    the flicks cannot get over (held up, or the tries spent) is pushed on through."""
     v = m.view
     yield from m.lift_clear()
     yield from m.grip(close=True)
@@ -325,24 +326,33 @@ def push(m: Motion, block: str, sign: int) -> Actions:
     ahead = np.array([sign, 0.0])
     yield from m.move(m.jitter([back, p[1], SAFE_Z - 0.05]), rot, max_steps=100, tol=0.01)
     yield from m.move([back, p[1], z], rot, speed=m.config.fine_speed, max_steps=50)
-    start_x = p[0]
+    start_x = m.start_blocks[block][0]  # the task's push travel counts from its start
 
     def moved() -> float:
         return sign * float(v.block_pos(block)[0] - start_x)
 
     yield from m.push([back + sign * 0.16, p[1], z], rot, max_steps=80, until=lambda: moved() > FLICK_FROM)
     for attempt in range(FLICK_TRIES):
-        if moved() > PUSH_MIN_DX:
+        if moved() > PUSH_MIN_DX or moved() < FLICK_FROM - 0.01:  # done, or lost (planned afresh)
             break
+        if v.snapshot().contacts[block] - {"robot", "table"}:
+            break  # pressed against something (it ends touching it anyway): push on through
         y = v.block_pos(block)[1]
         if attempt:  # a run-up from behind the block, which lies a little short of the mark
             behind = v.block_pos(block)[0] - sign * (_half_extent(m, block, 0) + FLICK_RUN_UP)
             yield from m.move(v.tcp_pos() + [-sign * 0.01, 0.0, 0.05], rot, max_steps=30, tol=0.01)
             yield from m.move([behind, y, z + 0.05], rot, max_steps=40, tol=0.005)
             yield from m.move([behind, y, z], rot, speed=m.config.fine_speed, max_steps=40, tol=0.003)
-        yield from m.lead_push([start_x, y, z], ahead, FLICK_LEAD, rot, max_steps=60, until=_flick_braking(moved))
+        before = moved()
+        yield from m.lead_push([start_x, y, z], ahead, FLICK_LEAD, rot, max_steps=30, until=_flick_braking(moved))
         yield from m.brake(ahead)
         yield from m.hold(6)
+        if moved() - before < min(FLICK_HELD_UP, (PUSH_MIN_DX - before) / 2):
+            break  # held up (against something): push on steadily instead
+    if FLICK_FROM - 0.01 < moved() < PUSH_MIN_DX:
+        y = v.block_pos(block)[1]
+        yield from m.push([v.tcp_pos()[0] + sign * 0.1, y, z], rot, max_steps=80,
+                          until=lambda: moved() > PUSH_MIN_DX + 0.015)
     yield from m.move(v.tcp_pos() + [-sign * 0.02, 0.0, 0.1], rot, max_steps=30, tol=0.015)
 
 
