@@ -48,6 +48,9 @@ DRAWER_REACH_Y = -0.26  # drawer blocks behind this y are close under the desk e
 DRAWER_LEAN = 0.45
 HAND_FIT = 0.225  # m of compartment width a hand closing along x needs
 HANDLE_GRIP_OFFSET = 0.006  # m in front of the door handle's centre line to grip it
+TABLE_FRONT_Y = -0.18  # front edge of the work surface (builder's table_top box)
+DRAWER_INNER_FROM_HANDLE = 0.05  # m from the drawer handle's centre back to its front wall's inner face
+DRAWER_NARROW = 0.16  # m of open drawer span below which a hand placing into it lies along x
 RAKE_TILT = 0.6  # rad the fingers lean toward +y when raking a block forward
 FLICK_FROM = 0.07  # m of push travel after which the steady push turns into a flick
 FLICK_LEAD = 0.02  # m the target leads the TCP in the flick's steady push
@@ -415,9 +418,17 @@ def place(m: Motion, where: str) -> Actions:
         yield from m.move([p[0], -0.05, p[2] + 0.01], max_steps=60, tol=0.01)
     else:
         x = v.variant.drawer_x
-        y = v.geom_pos("drawer_handle")[1] + 0.11
+        handle_y = v.geom_pos("drawer_handle")[1]
+        # the drawer's open span runs from its front wall's inner face to the work surface's
+        # front edge; a drawer opened just past open_drawer's 0.12 m leaves about 10 cm
+        front = handle_y + DRAWER_INNER_FROM_HANDLE
+        y = min(handle_y + 0.11, (front + TABLE_FRONT_Y) / 2)
+        # in a narrow span the hand must lie along x, or its body catches the surface's edge
+        rot = top_down(np.pi / 2) if TABLE_FRONT_Y - front < DRAWER_NARROW else None
         yield from m.lift_clear()
-        yield from release_at(m, np.array([x, y, DRAWER_FLOOR_Z + half_z + 0.03]))
+        # over the drawer at carrying height first: a slanting descent clips that edge
+        yield from m.move([x, y, v.tcp_pos()[2]], rot, max_steps=80, tol=0.015)
+        yield from release_at(m, np.array([x, y, DRAWER_FLOOR_Z + half_z + 0.03]), rot)
 
 
 def _compartment_occupant(m: Motion, held: str, x: float) -> str | None:
