@@ -76,6 +76,10 @@ class Expert:
             yield from self.motion.hold(RETRY_SETTLE)
         if self.task not in _NEEDS_HELD:
             yield from plans.set_down(self.motion)
+        else:
+            # the block held at the start slipped out on the way: place and stack judge only
+            # the start and the end, so take it up again from the work surface
+            yield from plans.pick_up_dropped(self.motion)
         yield from self._plan(self.motion)
 
     def act(self) -> np.ndarray:

@@ -111,6 +111,7 @@ class Motion:
         # where the blocks lay when the expert began: its task counts a push from there, also
         # when a later plan starts from where an earlier one left the block
         self.start_blocks = {b: view.block_pos(b) for b in BLOCKS}
+        self.start_held = view.held_block()  # a place or stack task may have to pick it up again
 
     # ----------------------------------------------------------- helpers
     def jitter(self, pos: np.ndarray, contact: bool = False) -> np.ndarray:

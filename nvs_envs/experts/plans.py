@@ -377,6 +377,16 @@ def _flick_braking(moved: Callable[[], float]) -> Callable[[], bool]:
     return brake
 
 
+def pick_up_dropped(m: Motion) -> Actions:
+    """Pick the block held when the expert started up again if it now lies on the work surface alone."""
+    v = m.view
+    block = m.start_held
+    if block is None or v.held_block() is not None:
+        return
+    if v.snapshot().contacts[block] == {"table"}:
+        yield from pick(m, block, lift=0.1)
+
+
 def place(m: Motion, where: str) -> Actions:
     """place_in_<slider|drawer>: carry the held block into the uncovered compartment or drawer."""
     v = m.view
@@ -395,6 +405,8 @@ def place(m: Motion, where: str) -> Actions:
         left_open = v.joint(SLIDER) < v.variant.slider_travel / 2  # door on the right
         side = "slider_left" if left_open else "slider_right"
         yield from m.home()  # a known arm posture: the compartments are at the edge of its reach
+        if v.held_block() != block:
+            return  # it slipped out on the way (a retry picks it up again)
         lo, hi = _open_span(m)
         x = float(np.clip(v.variant.slider_slots[side][0], lo + HAND_FIT / 2, hi - HAND_FIT / 2))
         y = 0.075
@@ -408,6 +420,8 @@ def place(m: Motion, where: str) -> Actions:
         # door by its handle, which stands out to y = -0.04
         # high, so as to pass over the blocks on the table, then down just in front of it
         yield from m.move([x, PLACE_FRONT_Y, PLACE_CARRY_Z], rot, max_steps=100, tol=0.015)
+        if v.held_block() != block:
+            return
         yield from m.move([x, PLACE_DESCENT_Y, PLACE_CARRY_Z], rot, max_steps=40, tol=0.01)
         yield from m.move([x, PLACE_DESCENT_Y, SHELF_TOP + half_z + 0.03], rot, max_steps=60, tol=0.01)
         yield from m.move(m.jitter([x, y, SHELF_TOP + half_z + 0.03], contact=True), rot, speed=m.config.fine_speed,
