@@ -157,9 +157,17 @@ class Motion:
         if not exact:
             flipped = rot @ np.diag([-1.0, -1.0, 1.0])
             now = self.view.target_mat()
-            if _angle(now, flipped) < _angle(now, rot):
+            if self._turn_cost(now, flipped) < self._turn_cost(now, rot):
                 rot = flipped
         return lean_out(rot, pos)
+
+    def _turn_cost(self, now: np.ndarray, rot: np.ndarray) -> float:
+        """The turn from ``now`` to ``rot`` plus how far it would leave the wrist from rest
+        (a turn about the approach axis goes to the wrist joint, against its sign)."""
+        q7, _, _ = self.view.joint7()
+        dyaw = float(wrap_angle(mat_to_euler(rot)[2] - mat_to_euler(now)[2]))
+        rest = float(self.view.sim.controller.rest[6])
+        return _angle(now, rot) + abs(q7 - dyaw - rest)
 
     def move(self, pos: np.ndarray, rot: np.ndarray | None = None, *, speed: float | None = None,
              tol: float = 0.006, rot_tol: float = 0.06, max_steps: int = 80,
