@@ -15,7 +15,7 @@ from nvs_envs.experts.motion import (
     SAFE_Z, Actions, Motion, facing_forward, reach_lean, tilted_down, top_down,
 )
 from nvs_envs.envs.reset import DRAWER_FLOOR_Z
-from nvs_envs.scene.builder import TABLE_Z
+from nvs_envs.scene.builder import TABLE_FRONT_Y, TABLE_Z
 from nvs_envs.scene.variants import BLOCKS
 from nvs_envs.sim import CONTROL_HZ
 from nvs_envs.state import DRAWER, SLIDER
@@ -27,7 +27,6 @@ PLACE_DESCENT_Y = -0.05  # ... and where it goes down to shelf height (clear of 
 PLACE_FRONT_Y = -0.09  # TCP y in front of a compartment when carrying a block in
 PLACE_CARRY_Z = 0.64  # ... and its height: the carried block passes over the door handle
 SHELF_FRONT_Y = 0.02  # front edge of the compartments' floor
-DESK_EDGE_Y = -0.18  # front edge of the work surface
 SWITCH_AXIS = np.array([0.0, 0.5, 0.8660254])
 YAW_MARGIN = 0.25  # rad kept from the wrist joint's limits
 CABINET_NEAR_Y = -0.10  # blocks behind this y are near the cabinet front
@@ -48,7 +47,6 @@ DRAWER_REACH_Y = -0.26  # drawer blocks behind this y are close under the desk e
 DRAWER_LEAN = 0.45
 HAND_FIT = 0.225  # m of compartment width a hand closing along x needs
 HANDLE_GRIP_OFFSET = 0.006  # m in front of the door handle's centre line to grip it
-TABLE_FRONT_Y = -0.18  # front edge of the work surface (builder's table_top box)
 DRAWER_INNER_FROM_HANDLE = 0.05  # m from the drawer handle's centre back to its front wall's inner face
 DRAWER_NARROW = 0.16  # m of open drawer span below which a hand placing into it lies along x
 RAKE_TILT = 0.6  # rad the fingers lean toward +y when raking a block forward
@@ -517,12 +515,12 @@ def push_into_drawer(m: Motion) -> Actions:
     if behind + HAND_HALF_WIDTH > CABINET_FRONT_Y - 0.04:
         # a hand held straight behind a block at the back of the desk would strike the door
         # and its handle: rake it with the fingertips leaning in behind it instead
-        yield from rake_forward(m, block, to_y=DESK_EDGE_Y - 0.03)
+        yield from rake_forward(m, block, to_y=TABLE_FRONT_Y - 0.03)
         return
     yield from m.move([p[0], behind, SAFE_Z - 0.05], rot, max_steps=100, tol=0.01)
     yield from m.move([p[0], behind, TABLE_TOP + 0.015], rot, speed=m.config.fine_speed, max_steps=50)
-    yield from m.push([p[0], DESK_EDGE_Y - 0.05, TABLE_TOP + 0.015], rot, max_steps=80,
-                      until=lambda: v.block_pos(block)[1] < DESK_EDGE_Y - 0.03)
+    yield from m.push([p[0], TABLE_FRONT_Y - 0.05, TABLE_TOP + 0.015], rot, max_steps=80,
+                      until=lambda: v.block_pos(block)[1] < TABLE_FRONT_Y - 0.03)
     yield from m.move(v.tcp_pos() + [0.0, 0.03, 0.12], rot, max_steps=30, tol=0.015)
 
 

@@ -30,6 +30,7 @@ STATIC_CAMERA = {
 }
 
 TABLE_Z = 0.44
+TABLE_FRONT_Y = -0.18  # the work surface's front edge (the drawer opens out below it)
 CABINET_TOP = (0.612, 0.628)
 
 
@@ -45,7 +46,7 @@ def _box(body: mujoco.MjsBody, name: str, lo: tuple[float, float, float], hi: tu
 def _static_desk(desk: mujoco.MjsBody, v: SceneVariant) -> None:
     """Work surface, shelf, cabinet and frame boxes for variant ``v``."""
     z0, z1 = 0.40, TABLE_Z
-    _box(desk, "table_top", (-0.44, -0.18, z0), (0.44, 0.02, z1))
+    _box(desk, "table_top", (-0.44, TABLE_FRONT_Y, z0), (0.44, 0.02, z1))
     sx = v.shelf_x
     _box(desk, "shelf_plank", (sx - 0.26, 0.02, 0.42), (sx + 0.26, 0.16, z1))
     _box(desk, "cabinet_under_shelf", (sx - 0.26, 0.02, z0), (sx + 0.26, 0.16, 0.42))
@@ -72,8 +73,8 @@ def _static_desk(desk: mujoco.MjsBody, v: SceneVariant) -> None:
     _box(desk, "desk_drawer_side_l", (dx - 0.234, -0.17, 0.255), (dx - 0.222, 0.18, z0))
     _box(desk, "desk_drawer_side_r", (dx + 0.222, -0.17, 0.255), (dx + 0.234, 0.18, z0))
     _box(desk, "desk_drawer_back", (dx - 0.234, 0.17, 0.255), (dx + 0.234, 0.18, z0))
-    _box(desk, "desk_apron_l", (-0.44, -0.18, 0.30), (dx - 0.234, -0.16, z0))
-    _box(desk, "desk_apron_r", (dx + 0.234, -0.18, 0.30), (0.44, -0.16, z0))
+    _box(desk, "desk_apron_l", (-0.44, TABLE_FRONT_Y, 0.30), (dx - 0.234, -0.16, z0))
+    _box(desk, "desk_apron_r", (dx + 0.234, TABLE_FRONT_Y, 0.30), (0.44, -0.16, z0))
 
 
 _BOX_FACES = [  # (normal axis, sign) of the six faces
