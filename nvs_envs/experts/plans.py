@@ -46,6 +46,13 @@ COMPARTMENT_TILT = 0.5  # rad the fingers lean toward +y inside a compartment
 DRAWER_REACH_Y = -0.26  # drawer blocks behind this y are close under the desk edge
 DRAWER_LEAN = 0.45
 HAND_FIT = 0.225  # m of compartment width a hand closing along x needs
+HAND_BOX = (np.array([-0.032, -0.104, -0.166]), np.array([0.032, 0.104, -0.074]))  # hand body, TCP frame
+FINGER_HALF_WIDTH = 0.017  # m: the closed fingertips, half their extent across the closing axis
+COMPARTMENT_BACK_Y = 0.148  # the hand keeps in front of this y low in a compartment (back wall, top plate)
+FIT_MARGIN = 0.005  # m kept between a hand grasping in a compartment and its walls
+FINGER_GAP = 0.037  # m from the middle of the open hand to a finger's inner face, less a little clearance
+PUSH_ROOM = 0.04  # m between a block and a wall that the pushing fingertips need
+PUSH_LEANS = (0.0, 0.3, 0.5, 0.7)  # rad toward +y tried for a hand pushing along a compartment
 HANDLE_GRIP_OFFSET = 0.006  # m in front of the door handle's centre line to grip it
 DRAWER_INNER_FROM_HANDLE = 0.05  # m from the drawer handle's centre back to its front wall's inner face
 DRAWER_NARROW = 0.16  # m of open drawer span below which a hand placing into it lies along x
@@ -268,23 +275,130 @@ def compartment_hand(yaw: float, pos: np.ndarray) -> np.ndarray:
     return tilted_down(yaw, COMPARTMENT_TILT) if lean > COMPARTMENT_LEAN_FROM else top_down(yaw)
 
 
+def _hand_reach(rot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World offsets from the TCP of the hand body's lowest and highest corners, per axis."""
+    lo, hi = HAND_BOX
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    w = corners @ rot.T
+    return w.min(0), w.max(0)
+
+
+def _hand_fit(m: Motion) -> tuple[float, float]:
+    """The x range over which a hand closing along x fits the open compartment."""
+    lo, hi = _open_span(m)
+    return lo + HAND_HALF_LENGTH + FIT_MARGIN, hi - HAND_HALF_LENGTH - FIT_MARGIN
+
+
+def _footprint_x(m: Motion, block: str, y: float) -> tuple[float, float] | None:
+    """The x range the block's footprint covers along the line at world ``y`` (None: misses it)."""
+    v = m.view
+    hx, hy, _ = v.block_half_size(block)
+    yaw, c = v.block_yaw(block), v.block_pos(block)
+    a, b = np.meshgrid(np.linspace(-hx, hx, 41), np.linspace(-hy, hy, 41))
+    px = c[0] + a * np.cos(yaw) - b * np.sin(yaw)
+    py = c[1] + a * np.sin(yaw) + b * np.cos(yaw)
+    on = np.abs(py - y) < 0.0015
+    return (float(px[on].min()), float(px[on].max())) if on.any() else None
+
+
+def _compartment_grasp_x(m: Motion, block: str) -> float:
+    """Where along x a hand closing along x grasps a compartment block: over it, or as near
+    it as the hand fits the open compartment."""
+    fit_lo, fit_hi = _hand_fit(m)
+    x = m.view.block_pos(block)[0]
+    return float(np.clip(x, fit_lo, fit_hi)) if fit_lo < fit_hi else (fit_lo + fit_hi) / 2
+
+
+def _front_blocked(m: Motion, block: str, x: float) -> bool:
+    """Whether a table block stands in the way of the open fingers of a hand closing along x at
+    ``x`` as they go down in front of the compartments and in at grasp height (the hand's
+    body passes above the table blocks)."""
+    v = m.view
+    for other in BLOCKS:
+        o = v.block_pos(other)
+        if other == block or o[2] > TABLE_TOP + 0.03 or o[1] > SHELF_FRONT_Y:
+            continue
+        r = float(np.hypot(*v.block_half_size(other)[:2])) + FINGER_RADIUS
+        if o[1] + r > COMPARTMENT_FRONT_Y and any(abs(o[0] - (x + side * FINGER_SPAN)) < r for side in (-1, 1)):
+            return True
+    return False
+
+
+def centre_in_compartment(m: Motion, block: str) -> Actions:
+    """Slide a compartment block along x, pushed by the closed fingertips, until a hand
+    closing along x fits around it: the hand spans 21 cm, a compartment 28 cm, so a block
+    within 11 cm of a wall or of the door's edge leaves it no room. The pushing hand lies
+    along y, its body over the block, leaning toward +y for a block deep in the compartment
+    (its back end then clears the back wall); it pushes where the block's side leaves it
+    room (a turned block's corner may come closer to the wall)."""
+    v = m.view
+    fit_lo, fit_hi = _hand_fit(m)
+    p = v.block_pos(block)
+    if abs(_compartment_grasp_x(m, block) - p[0]) < max(0.003, FINGER_GAP - _half_extent(m, block, 0)):
+        return  # the open fingers straddle it from a hand that fits
+    sign = 1 if p[0] < fit_lo else -1
+    wall = _open_span(m)[0 if sign > 0 else 1]
+    ext_y = _half_extent(m, block, 1)
+    ys = sorted(np.linspace(p[1] - 0.8 * ext_y, p[1] + 0.8 * ext_y, 9), key=lambda y: abs(y - p[1]))
+    rooms = []  # (y, x of the block's side there, room from the wall), nearest its middle first
+    for y in ys:
+        span = _footprint_x(m, block, float(y))
+        if span is not None:
+            side = span[0] if sign > 0 else span[1]
+            rooms.append((float(y), side, sign * (side - wall)))
+    for lean in PUSH_LEANS:
+        rot = tilted_down(0.0, lean)
+        y_max = COMPARTMENT_BACK_Y - _hand_reach(rot)[1][1]
+        if y_max > p[1] - ext_y / 2:
+            break
+    best = next(((y, side) for y, side, room in rooms if room > PUSH_ROOM and y < y_max), None)
+    if best is None:
+        return  # no room for the fingertips beside it: grasp it where it is
+    y, side = best
+    x = side - sign * (FINGER_HALF_WIDTH + 0.003)
+    z = SHELF_TOP + 0.022
+    mid = (fit_lo + fit_hi) / 2
+    goal = min(fit_lo + 0.01, mid) if sign > 0 else max(fit_hi - 0.01, mid)
+    yield from m.grip(close=True)
+    yield from m.move(m.jitter([x, COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01)
+    yield from m.move([x, y, SAFE_Z], rot, max_steps=40, tol=0.01)
+    yield from m.move([x, y, z], rot, speed=m.config.fine_speed, max_steps=60, tol=0.006)
+    yield from m.push([x + goal - p[0], y, z], rot, max_steps=80,
+                      until=lambda: sign * (v.block_pos(block)[0] - goal) > -0.003)
+    yield from m.move(v.tcp_pos() + [-sign * 0.01, 0.0, 0.0], rot, max_steps=10, tol=0.004)
+    yield from m.move(v.tcp_pos() + [0.0, 0.0, SAFE_Z - z], rot, max_steps=60, tol=0.015)
+
+
 def pick_from_compartment(m: Motion, block: str) -> Actions:
-    """Grasp a block in a slider compartment: down in front of it, slide in at grasp height
-    with the fingers straddling it along x (the hand fits the compartment only that way),
-    close, rise 4 cm under the cabinet top and back out."""
+    """Grasp a block in a slider compartment with the fingers straddling it along x (the hand
+    fits the compartment only that way), first pushed along x if it lies too near a wall:
+    down in front of it and in at grasp height, or, with a table block in front, down into
+    the compartment from above; close, rise 4 cm under the cabinet top and back out."""
     v = m.view
     q7, lo, hi = v.joint7()
     yaw_now = float(v.target_euler()[2])
     yaw = min((np.pi / 2, -np.pi / 2, 3 * np.pi / 2),
               key=lambda y: abs(y - yaw_now) + 10.0 * (not lo + YAW_MARGIN < q7 - (y - yaw_now) < hi - YAW_MARGIN))
+    yield from centre_in_compartment(m, block)
     p = v.block_pos(block)
     rot = compartment_hand(yaw, p)
     z = p[2] + 0.004
     yield from m.grip(close=False)
-    yield from m.move(m.jitter([p[0], COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01)
-    yield from m.move([p[0], COMPARTMENT_FRONT_Y, z], rot, max_steps=60, tol=0.008)
+    x = _compartment_grasp_x(m, block)
+    yield from m.move(m.jitter([x, COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01)
+    if _front_blocked(m, block, x):  # a table block in front: down into the compartment from above
+        yield from m.move([x, p[1], SAFE_Z], rot, max_steps=40, tol=0.01)
+        p = v.block_pos(block)
+        yield from m.move([x, p[1], z + 0.03], rot, max_steps=60, tol=0.008)
+    else:  # down in front of it and in at grasp height, the open fingers passing beside it
+        yield from m.move([x, COMPARTMENT_FRONT_Y, z], rot, max_steps=60, tol=0.008)
+    # the fingers clear a turned block by a few millimetres only: settle over its x first
+    yield from m.move([x, v.tcp_pos()[1], z], rot, speed=m.config.fine_speed, max_steps=20, tol=0.002)
     p = v.block_pos(block)
-    yield from m.move([p[0], p[1], z], rot, speed=m.config.fine_speed, max_steps=60)
+    # slowly past a block that fits between the fingers, so that the hand does not drift
+    # into it; a wider one is squared up by the fingers' push
+    fits = _half_extent(m, block, 0) < FINGER_GAP
+    yield from m.move([x, p[1], z], rot, speed=m.config.fine_speed * (0.5 if fits else 1.0), max_steps=80)
     yield from m.grip(close=True)
     p = v.tcp_pos()
     yield from m.move(p + [0.0, 0.0, 0.04], rot, speed=m.config.fine_speed, max_steps=40, tol=0.008)
