@@ -8,6 +8,7 @@ expert left behind (a held block is first set down when the task needs a free gr
 from __future__ import annotations
 
 from collections.abc import Callable
+from itertools import product
 
 import numpy as np
 
@@ -15,7 +16,7 @@ from nvs_envs.experts.motion import (
     SAFE_Z, Actions, Motion, facing_forward, reach_lean, tilted_down, top_down,
 )
 from nvs_envs.envs.reset import DRAWER_FLOOR_Z
-from nvs_envs.scene.builder import TABLE_FRONT_Y, TABLE_Z
+from nvs_envs.scene.builder import CABINET_TOP, TABLE_FRONT_Y, TABLE_Z
 from nvs_envs.scene.variants import BLOCKS
 from nvs_envs.sim import CONTROL_HZ
 from nvs_envs.state import DRAWER, SLIDER
@@ -47,6 +48,7 @@ DRAWER_REACH_Y = -0.26  # drawer blocks behind this y are close under the desk e
 DRAWER_LEAN = 0.45
 HAND_FIT = 0.225  # m of compartment width a hand closing along x needs
 HAND_BOX = (np.array([-0.032, -0.104, -0.166]), np.array([0.032, 0.104, -0.074]))  # hand body, TCP frame
+WRIST_BOX = (np.array([-0.044, -0.054, -0.195]), np.array([0.044, 0.088, -0.14]))  # the wrist (link 7) above it
 FINGER_HALF_WIDTH = 0.017  # m: the closed fingertips, half their extent across the closing axis
 COMPARTMENT_BACK_Y = 0.148  # the hand keeps in front of this y low in a compartment (back wall, top plate)
 FIT_MARGIN = 0.005  # m kept between a hand grasping in a compartment and its walls
@@ -275,12 +277,11 @@ def compartment_hand(yaw: float, pos: np.ndarray) -> np.ndarray:
     return tilted_down(yaw, COMPARTMENT_TILT) if lean > COMPARTMENT_LEAN_FROM else top_down(yaw)
 
 
-def _hand_reach(rot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World offsets from the TCP of the hand body's lowest and highest corners, per axis."""
-    lo, hi = HAND_BOX
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    w = corners @ rot.T
-    return w.min(0), w.max(0)
+def _hand_corners(rot: np.ndarray) -> np.ndarray:
+    """World offsets from the TCP of the corners of the hand body and the wrist above it."""
+    corners = [[x, y, z] for lo, hi in (HAND_BOX, WRIST_BOX)
+               for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+    return np.array(corners) @ rot.T
 
 
 def _hand_fit(m: Motion) -> tuple[float, float]:
@@ -346,27 +347,37 @@ def centre_in_compartment(m: Motion, block: str) -> Actions:
         if span is not None:
             side = span[0] if sign > 0 else span[1]
             rooms.append((float(y), side, sign * (side - wall)))
-    for lean in PUSH_LEANS:
-        rot = tilted_down(0.0, lean)
-        y_max = COMPARTMENT_BACK_Y - _hand_reach(rot)[1][1]
-        if y_max > p[1] - ext_y / 2:
-            break
-    best = next(((y, side) for y, side, room in rooms if room > PUSH_ROOM and y < y_max), None)
-    if best is None:
-        return  # no room for the fingertips beside it: grasp it where it is
-    y, side = best
-    x = side - sign * (FINGER_HALF_WIDTH + 0.003)
+    q, travel = v.joint(SLIDER), v.variant.slider_travel
+    door_side = sign < 0 if q < travel / 2 else sign > 0  # the wall pushed from is the door's edge
     z = SHELF_TOP + 0.022
+    best = None  # the least lean (and its half turn) that keeps the hand and wrist off the back
+    # wall, the cabinet top and the door's top edge, pushing nearest the block's middle
+    for lean, yaw in product(PUSH_LEANS, (0.0, np.pi)):
+        rot = tilted_down(yaw, lean)
+        off = _hand_corners(rot)
+        low = off[:, 2] + z < CABINET_TOP[1] + 0.01
+        for y, side, room in rooms:
+            in_front = y + off[:, 1] < SHELF_FRONT_Y + 0.01
+            if room > PUSH_ROOM and (y + off[low, 1]).max() < COMPARTMENT_BACK_Y \
+                    and not (door_side and (low & in_front).any()):
+                best = (y, side, rot)
+                break
+        if best is not None:
+            break
+    else:
+        return  # no room for the fingertips beside it: grasp it where it is
+    y, side, rot = best
+    x = side - sign * (FINGER_HALF_WIDTH + 0.003)
     mid = (fit_lo + fit_hi) / 2
     goal = min(fit_lo + 0.01, mid) if sign > 0 else max(fit_hi - 0.01, mid)
     yield from m.grip(close=True)
-    yield from m.move(m.jitter([x, COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01)
-    yield from m.move([x, y, SAFE_Z], rot, max_steps=40, tol=0.01)
-    yield from m.move([x, y, z], rot, speed=m.config.fine_speed, max_steps=60, tol=0.006)
-    yield from m.push([x + goal - p[0], y, z], rot, max_steps=80,
+    yield from m.move(m.jitter([x, COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01, exact=True)
+    yield from m.move([x, y, SAFE_Z], rot, max_steps=40, tol=0.01, exact=True)
+    yield from m.move([x, y, z], rot, speed=m.config.fine_speed, max_steps=60, tol=0.006, exact=True)
+    yield from m.push([x + goal - p[0], y, z], rot, max_steps=80, exact=True,
                       until=lambda: sign * (v.block_pos(block)[0] - goal) > -0.003)
-    yield from m.move(v.tcp_pos() + [-sign * 0.01, 0.0, 0.0], rot, max_steps=10, tol=0.004)
-    yield from m.move(v.tcp_pos() + [0.0, 0.0, SAFE_Z - z], rot, max_steps=60, tol=0.015)
+    yield from m.move(v.tcp_pos() + [-sign * 0.01, 0.0, 0.0], rot, max_steps=10, tol=0.004, exact=True)
+    yield from m.move(v.tcp_pos() + [0.0, 0.0, SAFE_Z - z], rot, max_steps=60, tol=0.015, exact=True)
 
 
 def pick_from_compartment(m: Motion, block: str) -> Actions:
