@@ -46,6 +46,9 @@ COMPARTMENT_LEAN_FROM = 0.2  # rad of reach lean beyond which compartments are r
 COMPARTMENT_TILT = 0.5  # rad the fingers lean toward +y inside a compartment
 DRAWER_REACH_Y = -0.26  # drawer blocks behind this y are close under the desk edge
 DRAWER_LEAN = 0.45
+DRAWER_SLANTS = (0.0, -0.2, 0.2, -0.35, 0.35)  # rad off a block's sides a drawer grasp may close
+GRASP_MAX_WIDTH = 0.072  # m of block the open fingers (8.2 cm apart) close across
+DRAWER_CLEAR_Y = -0.30  # drawer blocks in front of this y leave a hand closing along y clear of the desk edge
 HAND_FIT = 0.225  # m of compartment width a hand closing along x needs
 HAND_BOX = (np.array([-0.032, -0.104, -0.166]), np.array([0.032, 0.104, -0.074]))  # hand body, TCP frame
 WRIST_BOX = (np.array([-0.044, -0.054, -0.195]), np.array([0.044, 0.088, -0.14]))  # the wrist (link 7) above it
@@ -57,6 +60,7 @@ PUSH_ROOM = 0.04  # m between a block and a wall that the pushing fingertips nee
 PUSH_LEANS = (0.0, 0.3, 0.5, 0.7)  # rad toward +y tried for a hand pushing along a compartment
 HANDLE_GRIP_OFFSET = 0.006  # m in front of the door handle's centre line to grip it
 DRAWER_INNER_FROM_HANDLE = 0.05  # m from the drawer handle's centre back to its front wall's inner face
+DRAWER_GRASP_RISE = 0.008  # m above a drawer block's middle it is grasped: the hand then passes over the drawer's walls
 DRAWER_NARROW = 0.16  # m of open drawer span below which a hand placing into it lies along x
 RAKE_TILT = 0.6  # rad the fingers lean toward +y when raking a block forward
 FLICK_FROM = 0.07  # m of push travel after which the steady push turns into a flick
@@ -88,14 +92,20 @@ def grasp_yaws(m: Motion, block: str, turns: tuple[float, ...] = (0.0,)) -> floa
     here = v.block_pos(block)
     neighbours = [v.block_pos(b)[:2] - here[:2] for b in BLOCKS if b != block]
     neighbours = [d for d in neighbours if 0.01 < np.linalg.norm(d) < NEIGHBOUR_RANGE]
+    # in the drawer, whose open span is shorter than the hand, the fingers may also close
+    # across the block at a slant, which the grasp then squares up
+    in_drawer = here[2] < TABLE_TOP - 0.05
     best, best_cost = None, np.inf
-    for k in range(-6, 7):
-        yaw = heading + k * step
+    for k, slant in product(range(-6, 7), DRAWER_SLANTS if in_drawer else (0.0,)):
+        yaw = heading + k * step + slant
+        closing = np.array([np.sin(yaw), -np.cos(yaw)])  # heading yaw - pi/2
+        if slant and _width_along(m, block, closing) > GRASP_MAX_WIDTH:
+            continue
         q_pred = [q7 - (yaw + t - yaw_now) for t in turns]
         out = max(0.0, lo + YAW_MARGIN - min(q_pred)) + max(0.0, max(q_pred) - hi + YAW_MARGIN)
         # hand long along y (closing axis along y, |cos yaw| near 1) reaches into the cabinet
         cost = abs(yaw - yaw_now) + 100.0 * out + (5.0 if not hand_clear(m, block, yaw) else 0.0)
-        closing = np.array([np.sin(yaw), -np.cos(yaw)])  # heading yaw - pi/2
+        cost += abs(slant) + (5.0 if in_drawer and not _drawer_clear(m, block, closing) else 0.0)
         lean, outward = reach_lean(here)
         cost += 3.0 * lean * abs(closing @ outward)  # a leaning hand grips best across the lean
         cost += sum(3.0 * abs(closing @ d) / np.linalg.norm(d) for d in neighbours)  # fingers hit neighbours
@@ -104,23 +114,43 @@ def grasp_yaws(m: Motion, block: str, turns: tuple[float, ...] = (0.0,)) -> floa
     return float(best)
 
 
+def _width_along(m: Motion, block: str, direction: np.ndarray) -> float:
+    """The block's horizontal extent along the unit ``direction``."""
+    hx, hy, _ = m.view.block_half_size(block)
+    yaw = m.view.block_yaw(block)
+    u = np.array([np.cos(yaw), np.sin(yaw)])
+    return float(2 * (hx * abs(direction @ u) + hy * abs(direction[0] * u[1] - direction[1] * u[0])))
+
+
+def _drawer_clear(m: Motion, block: str, closing: np.ndarray) -> bool:
+    """Whether a top-down grasp of a drawer block closing along ``closing`` keeps the open
+    fingers off the drawer's front wall and the hand's far end short of the desk edge."""
+    v = m.view
+    p = v.block_pos(block)[:2]
+    front = v.geom_pos("drawer_handle")[1] + DRAWER_INNER_FROM_HANDLE
+    fingers_y = [p[1] + side * FINGER_SPAN * closing[1] for side in (-1, 1)]
+    reach = HAND_HALF_LENGTH * abs(closing[1]) + HAND_HALF_WIDTH * abs(closing[0])
+    return min(fingers_y) > front + FINGER_RADIUS + 0.004 and p[1] + reach < TABLE_FRONT_Y - 0.003
+
+
 def hand_clear(m: Motion, block: str, yaw: float) -> bool:
     """Whether a top-down grasp of ``block`` at TCP ``yaw`` keeps the hand off the cabinet."""
     reach = HAND_HALF_LENGTH * abs(np.cos(yaw)) + HAND_HALF_WIDTH * abs(np.sin(yaw))
     return m.view.block_pos(block)[1] + reach < CABINET_FRONT_Y
 
 
-def rake_forward(m: Motion, block: str, to_y: float = -0.115) -> Actions:
-    """Drag a block away from the cabinet (-y) with the closed fingertips tilted forward,
-    reaching behind it while the hand stays in front of it."""
+def rake_forward(m: Motion, block: str, to_y: float = -0.115, floor: float = TABLE_TOP) -> Actions:
+    """Drag a block toward -y (away from the cabinet, or from under the desk edge in the
+    drawer) with the closed fingertips tilted forward, reaching behind it while the hand
+    stays in front of it; ``floor`` is the height of the surface it lies on."""
     v = m.view
     yield from m.grip(close=True)
     rot = tilted_down(np.pi / 2, RAKE_TILT)
     p = v.block_pos(block)
     behind = p[1] + _half_extent(m, block, 1) + 0.028  # the leaning finger clears the top edge
-    yield from m.move(m.jitter([p[0], behind - 0.03, SAFE_Z - 0.04]), rot, max_steps=100, tol=0.01)
-    yield from m.move([p[0], behind, TABLE_TOP + 0.022], rot, speed=m.config.fine_speed, max_steps=60)
-    yield from m.push([p[0], to_y - 0.06, TABLE_TOP + 0.022], rot, max_steps=80,
+    yield from m.move(m.jitter([p[0], behind - 0.03, max(SAFE_Z - 0.04, floor + 0.14)]), rot, max_steps=100, tol=0.01)
+    yield from m.move([p[0], behind, floor + 0.022], rot, speed=m.config.fine_speed, max_steps=60)
+    yield from m.push([p[0], to_y - 0.06, floor + 0.022], rot, max_steps=80,
                       until=lambda: v.block_pos(block)[1] < to_y)
     yield from m.move(v.tcp_pos() + [0.0, -0.02, 0.1], rot, max_steps=30, tol=0.015)
 
@@ -192,7 +222,7 @@ def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0
         yield from m.move(m.jitter(above), rot, max_steps=100, tol=0.01, exact=exact)
         yield from m.grip(close=False)
         p = v.block_pos(block)
-        grasp = np.array([p[0], p[1], p[2] - 0.004])
+        grasp = np.array([p[0], p[1], p[2] + (DRAWER_GRASP_RISE if p[2] < TABLE_TOP - 0.05 else -0.004)])
         yield from m.move(m.jitter(grasp, contact=True), rot, speed=m.config.fine_speed, max_steps=60, exact=exact)
         yield from m.grip(close=True)
         if v.held_block() == block:
@@ -262,10 +292,24 @@ def lift(m: Motion, block: str, where: str) -> Actions:
         yield from clear_compartment(m)
         yield from pick_from_compartment(m, block)
     else:
+        if where == "drawer" and _across_y_near_edge(m, block):
+            # the hand, taking it across its short side, would reach under the desk edge: drag
+            # it toward the drawer's front first
+            yield from rake_forward(m, block, to_y=DRAWER_CLEAR_Y, floor=DRAWER_FLOOR_Z)
+            yield from m.lift_clear()
         # a block that fell in right behind the drawer front lies under the desk edge: reach
         # it with the hand leaning back toward the robot
         under_edge = where == "drawer" and m.view.block_pos(block)[1] > DRAWER_REACH_Y
         yield from pick(m, block, lift=0.1, lean=DRAWER_LEAN if under_edge else 0.0)
+
+
+def _across_y_near_edge(m: Motion, block: str) -> bool:
+    """Whether a block in the drawer can only be grasped across its short side, that side lies
+    along y, and a hand closing along y over it would reach the desk edge."""
+    v = m.view
+    yaw, p = v.block_yaw(block), v.block_pos(block)
+    only_short = 2 * v.block_half_size(block)[0] >= 0.065
+    return only_short and abs(np.cos(yaw)) > abs(np.sin(yaw)) and DRAWER_CLEAR_Y < p[1] <= DRAWER_REACH_Y
 
 
 def compartment_hand(yaw: float, pos: np.ndarray) -> np.ndarray:
