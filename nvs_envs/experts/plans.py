@@ -148,7 +148,7 @@ def rake_forward(m: Motion, block: str, to_y: float = -0.115, floor: float = TAB
     rot = tilted_down(np.pi / 2, RAKE_TILT)
     p = v.block_pos(block)
     behind = p[1] + _half_extent(m, block, 1) + 0.028  # the leaning finger clears the top edge
-    yield from m.move(m.jitter([p[0], behind - 0.03, max(SAFE_Z - 0.04, floor + 0.14)]), rot, max_steps=100, tol=0.01)
+    yield from m.move(m.jitter([p[0], behind - 0.03, floor + SAFE_Z - 0.04 - TABLE_TOP]), rot, max_steps=100, tol=0.01)
     yield from m.move([p[0], behind, floor + 0.022], rot, speed=m.config.fine_speed, max_steps=60)
     yield from m.push([p[0], to_y - 0.06, floor + 0.022], rot, max_steps=80,
                       until=lambda: v.block_pos(block)[1] < to_y)
