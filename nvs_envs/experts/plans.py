@@ -7,7 +7,7 @@ expert left behind (a held block is first set down when the task needs a free gr
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Generator
 from itertools import product
 
 import numpy as np
@@ -33,6 +33,8 @@ YAW_MARGIN = 0.25  # rad kept from the wrist joint's limits
 CABINET_NEAR_Y = -0.10  # blocks behind this y are near the cabinet front
 COMPARTMENT_FRONT_Y = -0.07  # TCP y in front of the compartments, clear of the door handle
 CABINET_FRONT_Y = 0.0  # the door's front face and the cabinet walls start here
+HANDLE_FRONT_Y = -0.045  # a hand low over the work surface keeps in front of this y by the door's handle
+CABINET_LEANS = (0.0, 0.3, 0.5, 0.7)  # rad toward +y tried for a hand close in front of the cabinet
 HAND_HALF_LENGTH = 0.105  # the hand, along its closing axis
 HAND_HALF_WIDTH = 0.035  # the hand, across it
 NEIGHBOUR_RANGE = 0.13  # other blocks this close steer the closing axis away from them
@@ -40,6 +42,7 @@ SWITCH_ON_TILT = 0.45  # rad the fingers lean toward +y when pushing the lever u
 SWITCH_OFF_TILT = 0.7  # rad the fingers lean toward +y to reach the raised lever
 DOOR_SLACK = 0.03  # m short of its end at which the door counts as fully moved
 ROTATE_LIFT = 0.06  # m a block is lifted to be turned
+ROTATE_AWAY = 0.07  # m a block taken close in front of the cabinet is carried out from it to be turned
 FINGER_SPAN = 0.048  # m from the grasp point to each open finger
 FINGER_RADIUS = 0.015
 COMPARTMENT_LEAN_FROM = 0.2  # rad of reach lean beyond which compartments are reached leaning back
@@ -134,9 +137,59 @@ def _drawer_clear(m: Motion, block: str, closing: np.ndarray) -> bool:
 
 
 def hand_clear(m: Motion, block: str, yaw: float) -> bool:
-    """Whether a top-down grasp of ``block`` at TCP ``yaw`` keeps the hand off the cabinet."""
+    """Whether a top-down grasp of ``block`` at TCP ``yaw`` keeps the hand off the cabinet
+    and the door's handle."""
     reach = HAND_HALF_LENGTH * abs(np.cos(yaw)) + HAND_HALF_WIDTH * abs(np.sin(yaw))
-    return m.view.block_pos(block)[1] + reach < CABINET_FRONT_Y
+    across = HAND_HALF_LENGTH * abs(np.sin(yaw)) + HAND_HALF_WIDTH * abs(np.cos(yaw))
+    p = m.view.block_pos(block)
+    return p[1] + reach < _cabinet_front(m, p[0] - across, p[0] + across)
+
+
+def _cabinet_front(m: Motion, x_lo: float, x_hi: float) -> float:
+    """The y that a hand spanning ``x_lo``..``x_hi`` low over the work surface keeps in front
+    of: the door's handle where it lies in that span, else the cabinet's front."""
+    handle_x = m.view.geom_pos("slider_handle")[0]
+    return HANDLE_FRONT_Y if x_lo - 0.01 < handle_x < x_hi + 0.01 else CABINET_FRONT_Y - 0.004
+
+
+def _cabinet_lean(m: Motion, yaw: float, y: float, x_lo: float, x_hi: float) -> float | None:
+    """The least lean toward +y that keeps a hand at TCP ``yaw`` and ``y``, spanning
+    ``x_lo``..``x_hi``, off the cabinet and the door's handle (None: none does)."""
+    front = _cabinet_front(m, x_lo, x_hi)
+    for lean in CABINET_LEANS:
+        if y + _hand_corners(tilted_down(yaw, lean))[:, 1].max() < front:
+            return lean
+    return None
+
+
+def _rake_room(m: Motion, block: str) -> bool:
+    """Whether the raking fingertips fit in behind a block in front of the cabinet: only the
+    door's handle, standing out from the door, leaves them no room."""
+    v = m.view
+    p = v.block_pos(block)
+    behind = p[1] + _half_extent(m, block, 1) + 0.028
+    front = _cabinet_front(m, p[0] - HAND_HALF_LENGTH, p[0] + HAND_HALF_LENGTH)
+    return front != HANDLE_FRONT_Y or behind + FINGER_HALF_WIDTH < front
+
+
+def _cabinet_grasp(m: Motion, block: str, turns: tuple[float, ...]) -> tuple[float, float] | None:
+    """For a block close in front of the cabinet: a grasp closing along x with the fingers
+    leaning toward +y, which keeps the hand in front of the cabinet and the door's handle,
+    as (yaw, lean); None if the block is too wide across x or no lean clears."""
+    v = m.view
+    if _width_along(m, block, np.array([1.0, 0.0])) > GRASP_MAX_WIDTH:
+        return None
+    yaw_now = float(v.target_euler()[2])
+    q7, lo, hi = v.joint7()
+
+    def cost(yaw: float) -> float:
+        q_pred = [q7 - (yaw + t - yaw_now) for t in turns]
+        return abs(yaw - yaw_now) + 100.0 * (min(q_pred) < lo + YAW_MARGIN or max(q_pred) > hi - YAW_MARGIN)
+
+    yaw = min((np.pi / 2 + k * np.pi for k in range(-3, 4)), key=cost)
+    p = v.block_pos(block)
+    lean = _cabinet_lean(m, yaw, p[1], p[0] - HAND_HALF_LENGTH, p[0] + HAND_HALF_LENGTH)
+    return None if lean is None else (float(yaw), lean)
 
 
 def rake_forward(m: Motion, block: str, to_y: float = -0.115, floor: float = TABLE_TOP) -> Actions:
@@ -200,22 +253,29 @@ def nudge_away(m: Motion, other: str, block: str, yaw: float) -> Actions:
 
 
 def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0.0,), tries: int = 3,
-         lean: float = 0.0) -> Actions:
+         lean: float = 0.0) -> Generator[np.ndarray, None, bool]:
     """Top-down grasp of ``block`` and a lift of ``lift`` m, retried if the block slipped
-    away; a block lying near the cabinet in a pose the hand cannot reach is raked forward.
-    ``lean`` tilts the fingers toward +y (the hand toward the robot), e.g. under the desk edge."""
+    away; a block lying close in front of the cabinet, where a top-down hand would strike it
+    or the door's handle, is taken with the fingers leaning toward +y or, too wide for that,
+    raked forward. ``lean`` tilts the fingers toward +y (the hand toward the robot), e.g.
+    under the desk edge. Returns whether it took the block leaning in front of the cabinet."""
     v = m.view
     for _ in range(tries):
-        yaw = grasp_yaws(m, block, turns)
+        yaw, tilt, leaned = grasp_yaws(m, block, turns), lean, None
         if not hand_clear(m, block, yaw) and v.block_pos(block)[2] < TABLE_TOP + 0.03 \
                 and CABINET_NEAR_Y < v.block_pos(block)[1] < 0.0:
-            yield from rake_forward(m, block)
-            yaw = grasp_yaws(m, block, turns)
+            leaned = None if _rake_room(m, block) else _cabinet_grasp(m, block, turns)
+            if leaned is None:
+                yield from rake_forward(m, block)
+                yaw = grasp_yaws(m, block, turns)
+            else:
+                yaw, tilt = leaned
         crowding = _in_finger_way(m, block, yaw)
         if crowding is not None and v.block_pos(block)[2] < TABLE_TOP + 0.03:
             yield from nudge_away(m, crowding, block, yaw)
-            yaw = grasp_yaws(m, block, turns)  # the wrist turned while nudging
-        rot = tilted_down(yaw, lean) if lean else top_down(yaw)
+            # the wrist turned while nudging
+            yaw = grasp_yaws(m, block, turns) if leaned is None else (_cabinet_grasp(m, block, turns) or leaned)[0]
+        rot = tilted_down(yaw, tilt) if tilt else top_down(yaw)
         p = v.block_pos(block)
         above = np.array([p[0], p[1], max(p[2] + 0.09, min(SAFE_Z, p[2] + 0.14))])
         exact = turns != (0.0,)
@@ -232,6 +292,7 @@ def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0
     if lift > 0:
         target = v.tcp_pos() + [0.0, 0.0, lift]
         yield from m.move(target, None, speed=m.config.fine_speed, max_steps=60, tol=0.01)
+    return leaned is not None
 
 
 def release_at(m: Motion, pos: np.ndarray, rot: np.ndarray | None = None, *, retreat: float = 0.08,
@@ -466,8 +527,11 @@ def rotate(m: Motion, block: str, sign: int) -> Actions:
     turn = sign * np.deg2rad(100)
     yield from m.lift_clear()
     # turn 6 cm up: the hand, long along its closing axis, sweeps toward the door handle
-    yield from pick(m, block, lift=ROTATE_LIFT, turns=(0.0, turn))
     v = m.view
+    if (yield from pick(m, block, lift=ROTATE_LIFT, turns=(0.0, turn))):  # taken leaning in front
+        # of the cabinet: out from it to turn
+        yield from m.move(v.tcp_pos() - [0.0, ROTATE_AWAY, 0.0], None, speed=m.config.fine_speed, max_steps=40,
+                          tol=0.01)
     yaw = float(v.target_euler()[2]) + turn
     rot = top_down(yaw)
     yield from m.move(v.tcp_pos(), rot, speed=m.config.speed, max_steps=80, rot_tol=0.08, exact=True)
@@ -491,7 +555,11 @@ def push(m: Motion, block: str, sign: int) -> Actions:
     yield from m.grip(close=True)
     p = v.block_pos(block)
     back = p[0] - sign * (_half_extent(m, block, 0) + 0.03)
-    rot = top_down(1.5)
+    # close in front of the cabinet the fingers lean toward +y, the hand clear of the door's handle
+    span = sorted((back, back + sign * 0.16))
+    lean = _cabinet_lean(m, 1.5, p[1], span[0] - HAND_HALF_LENGTH, span[1] + HAND_HALF_LENGTH)
+    lean = CABINET_LEANS[-1] if lean is None else lean
+    rot = tilted_down(1.5, lean) if lean else top_down(1.5)
     z = TABLE_TOP + 0.015
     ahead = np.array([sign, 0.0])
     yield from m.move(m.jitter([back, p[1], SAFE_Z - 0.05]), rot, max_steps=100, tol=0.01)
