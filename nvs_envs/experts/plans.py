@@ -262,14 +262,16 @@ def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0
     v = m.view
     for _ in range(tries):
         yaw, tilt, leaned = grasp_yaws(m, block, turns), lean, None
-        if not hand_clear(m, block, yaw) and v.block_pos(block)[2] < TABLE_TOP + 0.03 \
-                and CABINET_NEAR_Y < v.block_pos(block)[1] < 0.0:
-            leaned = None if _rake_room(m, block) else _cabinet_grasp(m, block, turns)
-            if leaned is None:
+        on_table = v.block_pos(block)[2] < TABLE_TOP + 0.03
+        if not hand_clear(m, block, yaw) and CABINET_NEAR_Y < v.block_pos(block)[1] < 0.0 \
+                and v.block_pos(block)[2] < TABLE_TOP + 0.1:
+            # a stacked block cannot be raked, nor one the handle leaves no room behind
+            leaned = None if on_table and _rake_room(m, block) else _cabinet_grasp(m, block, turns)
+            if leaned is not None:
+                yaw, tilt = leaned
+            elif on_table:
                 yield from rake_forward(m, block)
                 yaw = grasp_yaws(m, block, turns)
-            else:
-                yaw, tilt = leaned
         crowding = _in_finger_way(m, block, yaw)
         if crowding is not None and v.block_pos(block)[2] < TABLE_TOP + 0.03:
             yield from nudge_away(m, crowding, block, yaw)
