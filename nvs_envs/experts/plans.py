@@ -41,6 +41,11 @@ NEIGHBOUR_RANGE = 0.13  # other blocks this close steer the closing axis away fr
 SWITCH_ON_TILT = 0.45  # rad the fingers lean toward +y when pushing the lever up
 SWITCH_OFF_TILT = 0.7  # rad the fingers lean toward +y to reach the raised lever
 DOOR_SLACK = 0.03  # m short of its end at which the door counts as fully moved
+DOOR_CLEAR_Z = 0.66  # TCP height at which the open fingers pass over the door's top (0.627)
+DOOR_SETTLE = 4  # steps the hand holds the door still before letting go
+HOLDING_CLEAR_Z = 0.70  # TCP height at which a held block passes over the door's top
+HANDLE_NUDGE_Z = 0.56  # TCP height nudging the handle with a full hand: its body clears the door's top
+HANDLE_HALF_WIDTH = 0.008  # m: the door handle's bar, half its width along x
 ROTATE_LIFT = 0.06  # m a block is lifted to be turned
 ROTATE_AWAY = 0.07  # m a block taken close in front of the cabinet is carried out from it to be turned
 FINGER_SPAN = 0.048  # m from the grasp point to each open finger
@@ -232,21 +237,24 @@ def _in_finger_way(m: Motion, block: str, yaw: float) -> str | None:
 
 
 def nudge_away(m: Motion, other: str, block: str, yaw: float) -> Actions:
-    """Slide ``other`` 5 cm across the grasp's closing axis, clear of the fingers' way to
-    ``block`` (e.g. a block pushed up against it), toward the middle of the work surface."""
+    """Slide ``other`` across the grasp's closing axis, away from the grasp point, until it is
+    clear of the fingers' way to ``block`` (e.g. a block pushed up against it); a block right
+    in line goes toward the middle of the work surface."""
     v = m.view
     d = np.array([np.cos(yaw), np.sin(yaw)])  # across the closing axis
     o = v.block_pos(other)
-    y_mid = (v.variant.table[2] + v.variant.table[3]) / 2
-    if (o[1] + 0.05 * d[1] - y_mid) ** 2 > (o[1] - 0.05 * d[1] - y_mid) ** 2:
-        d = -d
     r = float(np.hypot(*v.block_half_size(other)[:2]))
+    side = float((o[:2] - v.block_pos(block)[:2]) @ d)
+    y_mid = (v.variant.table[2] + v.variant.table[3]) / 2
+    if side < -0.01 or (abs(side) <= 0.01 and (o[1] + 0.05 * d[1] - y_mid) ** 2 > (o[1] - 0.05 * d[1] - y_mid) ** 2):
+        d = -d
+    shift = float(np.clip(r + FINGER_RADIUS + 0.012 - abs(side), 0.03, 0.1))
     start = o[:2] - d * (r + 0.02)
     rot = top_down(float(np.arctan2(d[1], d[0])) + np.pi / 2)  # fingers side by side across d
     yield from m.grip(close=True)
     yield from m.move(m.jitter([start[0], start[1], SAFE_Z - 0.05]), rot, max_steps=100, tol=0.01)
     yield from m.move([start[0], start[1], TABLE_TOP + 0.015], rot, speed=m.config.fine_speed, max_steps=50)
-    goal = o[:2] + d * 0.05
+    goal = o[:2] + d * shift
     yield from m.push([goal[0] - d[0] * (r + 0.01), goal[1] - d[1] * (r + 0.01), TABLE_TOP + 0.015], rot, max_steps=60)
     yield from m.move(v.tcp_pos() + [0.0, 0.0, 0.1], rot, max_steps=30, tol=0.015)
     yield from m.grip(close=False)
@@ -634,8 +642,10 @@ def place(m: Motion, where: str) -> Actions:
     if where == "slider":
         yield from m.lift_clear()
         if _open_span(m)[1] - _open_span(m)[0] < HAND_FIT:
-            # the door is in the way and the hand is full: put the block down, push the door
-            # home, take the block again
+            # the door is in the way: nudge it home by its handle with the full hand; failing
+            # that, put the block down, push the door and take the block again
+            yield from nudge_door_holding(m)
+        if _open_span(m)[1] - _open_span(m)[0] < HAND_FIT:
             yield from set_down(m)
             yield from clear_compartment(m)
             yield from pick(m, block, lift=0.1)
@@ -784,6 +794,31 @@ def clear_compartment(m: Motion) -> Actions:
         yield from slide_door(m, +1)
 
 
+def nudge_door_holding(m: Motion) -> Actions:
+    """With a block held, push a part-way door to its end by the side of its handle with the
+    block or a finger, whichever stands out further, the hand's body above the door."""
+    v = m.view
+    block = v.held_block()
+    q, travel = v.joint(SLIDER), v.variant.slider_travel
+    sign = 1 if q >= travel / 2 else -1  # +1: the door goes on toward -x
+    goal_q = travel if sign > 0 else 0.0
+    yaw = float(v.target_euler()[2])
+    closing = np.abs([np.sin(yaw), np.cos(yaw)])  # |closing axis| along x and y
+    finger = v.gripper_width() / 2 + 0.01  # the outer face of a finger from the middle
+    reach = [max(_half_extent(m, block, a), finger * closing[a] + FINGER_HALF_WIDTH * closing[1 - a]) for a in (0, 1)]
+    h = v.geom_pos("slider_handle")
+    x = h[0] + sign * (HANDLE_HALF_WIDTH + reach[0] + 0.004)  # beside the handle, on the side it is pushed from
+    y = min(h[1], CABINET_FRONT_Y - 0.006 - reach[1])  # the hand's front clear of the door's face
+    yield from m.move([v.tcp_pos()[0], v.tcp_pos()[1], HOLDING_CLEAR_Z], None, max_steps=40, tol=0.015)
+    yield from m.move(m.jitter([x + sign * 0.02, y, HOLDING_CLEAR_Z]), None, max_steps=100, tol=0.01)
+    yield from m.move([x, y, HANDLE_NUDGE_Z], None, speed=m.config.fine_speed, max_steps=50, tol=0.006)
+    yield from m.push([x - sign * (abs(goal_q - q) + 0.01), y, HANDLE_NUDGE_Z], None, max_steps=90,
+                      until=lambda: abs(v.joint(SLIDER) - goal_q) < DOOR_SLACK / 2)
+    yield from m.hold(DOOR_SETTLE)
+    p = v.tcp_pos()
+    yield from m.move([p[0] + sign * 0.02, p[1] - 0.03, HOLDING_CLEAR_Z], None, max_steps=40, tol=0.015)
+
+
 def slide_door(m: Motion, sign: int) -> Actions:
     """move_slider_<left|right>: grip the door handle and slide it to its end (+q moves the door -x)."""
     v = m.view
@@ -793,7 +828,9 @@ def slide_door(m: Motion, sign: int) -> Actions:
     rot = top_down(np.pi / 2)
     grip_z = h[2] - 0.01
     grip_y = h[1] - HANDLE_GRIP_OFFSET  # the hand's back then clears the top of the door
-    yield from m.move(m.jitter([h[0], grip_y, grip_z + 0.08]), rot, max_steps=100, tol=0.01)
+    # over the handle above the door's top first: the open fingers, swept low along the
+    # door, would knock the handle
+    yield from m.move(m.jitter([h[0], grip_y, max(grip_z + 0.08, DOOR_CLEAR_Z)]), rot, max_steps=100, tol=0.01)
     yield from m.move([h[0], grip_y, grip_z], rot, speed=m.config.fine_speed, max_steps=40)
     yield from m.grip(close=True)
     start = v.joint(SLIDER)
@@ -802,6 +839,7 @@ def slide_door(m: Motion, sign: int) -> Actions:
     p = v.tcp_pos()
     yield from m.push([p[0] - (goal_q - start) - sign * 0.01, p[1], p[2]], rot, max_steps=90,
                       until=lambda: abs(v.joint(SLIDER) - goal_q) < DOOR_SLACK / 2)
+    yield from m.hold(DOOR_SETTLE)  # let the door come to rest before letting go of it
     yield from m.grip(close=False)
     p = v.tcp_pos()
     yield from m.move([p[0], p[1] - 0.05, p[2] + 0.05], rot, max_steps=40, tol=0.015)
