@@ -50,6 +50,8 @@ ROTATE_LIFT = 0.06  # m a block is lifted to be turned
 ROTATE_AWAY = 0.07  # m a block taken close in front of the cabinet is carried out from it to be turned
 FINGER_SPAN = 0.048  # m from the grasp point to each open finger
 FINGER_RADIUS = 0.015
+BUTTON_RADIUS = 0.032  # the button's cap: fingers coming down on it would toggle the LED
+SLIDE_MAX = 0.12  # m a block is pushed sideways over the drawer at most; further it is carried
 COMPARTMENT_LEAN_FROM = 0.2  # rad of reach lean beyond which compartments are reached leaning back
 COMPARTMENT_TILT = 0.5  # rad the fingers lean toward +y inside a compartment
 DRAWER_REACH_Y = -0.26  # drawer blocks behind this y are close under the desk edge
@@ -98,7 +100,8 @@ def grasp_yaws(m: Motion, block: str, turns: tuple[float, ...] = (0.0,)) -> floa
     yaw_now = float(v.target_euler()[2])
     q7, lo, hi = v.joint7()
     here = v.block_pos(block)
-    neighbours = [v.block_pos(b)[:2] - here[:2] for b in BLOCKS if b != block]
+    # the other blocks, and the button (fingers coming down on it toggle the LED)
+    neighbours = [v.block_pos(b)[:2] - here[:2] for b in BLOCKS if b != block] + [v.geom_pos("button_cap")[:2] - here[:2]]
     neighbours = [d for d in neighbours if 0.01 < np.linalg.norm(d) < NEIGHBOUR_RANGE]
     # in the drawer, whose open span is shorter than the hand, the fingers may also close
     # across the block at a slant, which the grasp then squares up
@@ -750,16 +753,28 @@ def push_into_drawer(m: Motion) -> Actions:
     rot = top_down(np.pi / 2)  # closing along x: both fingertips side by side behind the block
     lo, hi = v.variant.drawer_x - 0.15, v.variant.drawer_x + 0.15
     p = v.block_pos(block)
-    if not lo <= p[0] <= hi:  # first slide it sideways over the drawer
-        sign = 1 if p[0] < lo else -1
-        goal = lo + 0.03 if sign > 0 else hi - 0.03
-        back = p[0] - sign * (_half_extent(m, block, 0) + 0.03)
+    goal = float(np.clip(p[0], lo + 0.03, hi - 0.03))  # over the drawer
+    sign = 1 if goal > p[0] else -1
+    back = p[0] - sign * (_half_extent(m, block, 0) + 0.03)
+    on_button = np.linalg.norm(v.geom_pos("button_cap")[:2] - [back, p[1]]) < BUTTON_RADIUS + FINGER_RADIUS + 0.01
+    handle_bound = not _rake_room(m, block) and _cabinet_grasp(m, block, (0.0,)) is not None
+    if (goal != p[0] and (on_button or abs(goal - p[0]) > SLIDE_MAX)) or handle_bound:
+        # the fingers would come down on the button beside it, a long push would let it stray
+        # off the desk, or the door's handle leaves no room to reach behind it: carry it over
+        # the drawer, out from the cabinet
+        yield from pick(m, block, lift=0.04)
+        out = min(p[1], CABINET_NEAR_Y - 0.01)
+        yield from m.move([v.tcp_pos()[0], out, v.tcp_pos()[2] + 0.02], None, speed=m.config.fine_speed, max_steps=40,
+                          tol=0.01)  # straight out from the cabinet first
+        yield from release_at(m, np.array([goal, out, p[2] + 0.004]), retreat=0.1)
+        yield from m.grip(close=True)
+    elif goal != p[0]:  # slide it sideways over the drawer
         yield from m.move([back, p[1], SAFE_Z - 0.05], top_down(1.5), max_steps=100, tol=0.01)
         yield from m.move([back, p[1], TABLE_TOP + 0.015], top_down(1.5), speed=m.config.fine_speed, max_steps=50)
         yield from m.push([goal - sign * (_half_extent(m, block, 0) + 0.01), p[1], TABLE_TOP + 0.015], top_down(1.5),
                           max_steps=80)
         yield from m.move(v.tcp_pos() + [-sign * 0.02, 0.0, 0.12], max_steps=30, tol=0.015)
-        p = v.block_pos(block)
+    p = v.block_pos(block)
     behind = p[1] + _half_extent(m, block, 1) + 0.03
     if behind + HAND_HALF_WIDTH > CABINET_FRONT_Y - 0.04:
         # a hand held straight behind a block at the back of the desk would strike the door
