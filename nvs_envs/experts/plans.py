@@ -662,9 +662,11 @@ def place(m: Motion, where: str) -> Actions:
         y = 0.075
         rot = compartment_hand(np.pi / 2, np.array([x, y, SHELF_TOP]))
         occupant = _compartment_occupant(m, block, x)
-        if occupant is not None:  # set it down in front of the block already there
+        if occupant is not None:  # set it down in front of the block already there, wholly on
+            # the compartment's floor, shoving that block back where the room in front is short
             o = v.block_pos(occupant)
-            y = max(SHELF_FRONT_Y + 0.012, o[1] - _half_extent(m, occupant, 1) - 0.008 - v.block_half_size(block)[0])
+            y = max(SHELF_FRONT_Y + _half_extent(m, block, 1) + 0.004,
+                    o[1] - _half_extent(m, occupant, 1) - 0.008 - v.block_half_size(block)[0])
         yield from m.lift_clear()
         # line up in front of the compartment first: on the way the held block would drag the
         # door by its handle, which stands out to y = -0.04
