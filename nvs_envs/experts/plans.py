@@ -105,7 +105,7 @@ def grasp_yaws(m: Motion, block: str, turns: tuple[float, ...] = (0.0,)) -> floa
     neighbours = [d for d in neighbours if 0.01 < np.linalg.norm(d) < NEIGHBOUR_RANGE]
     # in the drawer, whose open span is shorter than the hand, the fingers may also close
     # across the block at a slant, which the grasp then squares up
-    in_drawer = here[2] < TABLE_TOP - 0.05
+    in_drawer = _in_drawer(here)
     best, best_cost = None, np.inf
     for k, slant in product(range(-6, 7), DRAWER_SLANTS if in_drawer else (0.0,)):
         yaw = heading + k * step + slant
@@ -123,6 +123,11 @@ def grasp_yaws(m: Motion, block: str, turns: tuple[float, ...] = (0.0,)) -> floa
         if cost < best_cost:
             best, best_cost = yaw, cost
     return float(best)
+
+
+def _in_drawer(pos: np.ndarray) -> bool:
+    """Whether a block at ``pos`` lies in the drawer, below the work surface."""
+    return bool(pos[2] < TABLE_TOP - 0.05)
 
 
 def _width_along(m: Motion, block: str, direction: np.ndarray) -> float:
@@ -295,7 +300,7 @@ def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0
         yield from m.move(m.jitter(above), rot, max_steps=100, tol=0.01, exact=exact)
         yield from m.grip(close=False)
         p = v.block_pos(block)
-        grasp = np.array([p[0], p[1], p[2] + (DRAWER_GRASP_RISE if p[2] < TABLE_TOP - 0.05 else -0.004)])
+        grasp = np.array([p[0], p[1], p[2] + (DRAWER_GRASP_RISE if _in_drawer(p) else -0.004)])
         yield from m.move(m.jitter(grasp, contact=True), rot, speed=m.config.fine_speed, max_steps=60, exact=exact)
         yield from m.grip(close=True)
         if v.held_block() == block:
