@@ -84,6 +84,15 @@ FLICK_RUN_UP = 0.04  # m behind the block a retried flick starts from
 
 
 # --------------------------------------------------------------------------- grasp geometry
+def _wrist_overrun(m: Motion, yaw: float, turns: tuple[float, ...] = (0.0,)) -> float:
+    """How far (rad) turning the hand to TCP ``yaw``, and on by each of ``turns``, would take
+    the wrist joint past its limits less YAW_MARGIN (0: it stays within them)."""
+    q7, lo, hi = m.view.joint7()
+    yaw_now = float(m.view.target_euler()[2])
+    q_pred = [q7 - (yaw + t - yaw_now) for t in turns]
+    return max(0.0, lo + YAW_MARGIN - min(q_pred)) + max(0.0, max(q_pred) - hi + YAW_MARGIN)
+
+
 def grasp_yaws(m: Motion, block: str, turns: tuple[float, ...] = (0.0,)) -> float:
     """TCP yaw for a top-down grasp of ``block``, chosen among the equivalent ones so that
     the wrist stays within its limits for every extra turn in ``turns`` (rad, world yaw),
@@ -98,7 +107,6 @@ def grasp_yaws(m: Motion, block: str, turns: tuple[float, ...] = (0.0,)) -> floa
     fits_long = 2 * v.block_half_size(block)[0] < 0.065
     step = np.pi / 2 if fits_long else np.pi
     yaw_now = float(v.target_euler()[2])
-    q7, lo, hi = v.joint7()
     here = v.block_pos(block)
     # the other blocks, and the button (fingers coming down on it toggle the LED)
     neighbours = [v.block_pos(b)[:2] - here[:2] for b in BLOCKS if b != block] + [v.geom_pos("button_cap")[:2] - here[:2]]
@@ -112,8 +120,7 @@ def grasp_yaws(m: Motion, block: str, turns: tuple[float, ...] = (0.0,)) -> floa
         closing = np.array([np.sin(yaw), -np.cos(yaw)])  # heading yaw - pi/2
         if slant and _width_along(m, block, closing) > GRASP_MAX_WIDTH:
             continue
-        q_pred = [q7 - (yaw + t - yaw_now) for t in turns]
-        out = max(0.0, lo + YAW_MARGIN - min(q_pred)) + max(0.0, max(q_pred) - hi + YAW_MARGIN)
+        out = _wrist_overrun(m, yaw, turns)
         # hand long along y (closing axis along y, |cos yaw| near 1) reaches into the cabinet
         cost = abs(yaw - yaw_now) + 100.0 * out + (5.0 if not hand_clear(m, block, yaw) else 0.0)
         cost += abs(slant) + (5.0 if in_drawer and not _drawer_clear(m, block, closing) else 0.0)
@@ -193,13 +200,8 @@ def _cabinet_grasp(m: Motion, block: str, turns: tuple[float, ...]) -> tuple[flo
     if _width_along(m, block, np.array([1.0, 0.0])) > GRASP_MAX_WIDTH:
         return None
     yaw_now = float(v.target_euler()[2])
-    q7, lo, hi = v.joint7()
-
-    def cost(yaw: float) -> float:
-        q_pred = [q7 - (yaw + t - yaw_now) for t in turns]
-        return abs(yaw - yaw_now) + 100.0 * (min(q_pred) < lo + YAW_MARGIN or max(q_pred) > hi - YAW_MARGIN)
-
-    yaw = min((np.pi / 2 + k * np.pi for k in range(-3, 4)), key=cost)
+    yaw = min((np.pi / 2 + k * np.pi for k in range(-3, 4)),
+              key=lambda y: abs(y - yaw_now) + 100.0 * (_wrist_overrun(m, y, turns) > 0))
     p = v.block_pos(block)
     lean = _cabinet_lean(m, yaw, p[1], p[0] - HAND_HALF_LENGTH, p[0] + HAND_HALF_LENGTH)
     return None if lean is None else (float(yaw), lean)
@@ -509,10 +511,8 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
     down in front of it and in at grasp height, or, with a table block in front, down into
     the compartment from above; close, rise 4 cm under the cabinet top and back out."""
     v = m.view
-    q7, lo, hi = v.joint7()
     yaw_now = float(v.target_euler()[2])
-    yaw = min((np.pi / 2, -np.pi / 2, 3 * np.pi / 2),
-              key=lambda y: abs(y - yaw_now) + 10.0 * (not lo + YAW_MARGIN < q7 - (y - yaw_now) < hi - YAW_MARGIN))
+    yaw = min((np.pi / 2, -np.pi / 2, 3 * np.pi / 2), key=lambda y: abs(y - yaw_now) + 10.0 * (_wrist_overrun(m, y) > 0))
     yield from centre_in_compartment(m, block)
     p = v.block_pos(block)
     rot = compartment_hand(yaw, p)
