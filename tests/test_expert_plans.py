@@ -94,3 +94,13 @@ def test_a_part_way_door_is_nudged_home_with_the_block_still_held():
     assert _run(env, "place_in_slider", watch=watch)
     assert view.joint(SLIDER) > travel - plans.DOOR_SLACK  # pushed home
     assert not any(set_down)
+
+
+def test_a_long_block_lying_across_a_compartment_is_taken_with_a_slanted_pinch():
+    env = DeskEnv(scene="D", obs_mode="state", task="lift_pink_block_slider")  # pink: the long block in D
+    centre = env.sim.variant.slider_x - env.sim.variant.slider_travel / 2  # of the left compartment
+    _start(env, "lift_pink_block_slider", 0, "pink_block", centre, 0.065, 0.0, slider=0.0)
+    motion = make_expert("lift_pink_block_slider", env).motion
+    assert plans._width_along(motion, "pink_block", np.array([1.0, 0.0])) > plans.GRASP_MAX_WIDTH  # too wide across x
+    assert plans._slanted_compartment_grasp(motion, "pink_block") is not None
+    assert _run(env, "lift_pink_block_slider")

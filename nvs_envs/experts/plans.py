@@ -13,7 +13,7 @@ from itertools import product
 import numpy as np
 
 from nvs_envs.experts.motion import (
-    SAFE_Z, Actions, Motion, facing_forward, reach_lean, tilted_down, top_down,
+    SAFE_Z, Actions, Motion, facing_forward, lean_out, reach_lean, tilted_down, top_down,
 )
 from nvs_envs.envs.reset import DRAWER_FLOOR_Z
 from nvs_envs.scene.builder import CABINET_TOP, TABLE_FRONT_Y, TABLE_Z
@@ -68,6 +68,7 @@ FIT_MARGIN = 0.005  # m kept between a hand grasping in a compartment and its wa
 FINGER_GAP = 0.037  # m from the middle of the open hand to a finger's inner face, less a little clearance
 PUSH_ROOM = 0.04  # m between a block and a wall that the pushing fingertips need
 PUSH_LEANS = (0.0, 0.3, 0.5, 0.7)  # rad toward +y tried for a hand pushing along a compartment
+SLANTED_LEANS = (0.2, 0.3, 0.35, 0.4)  # ... and for one grasping a long block across the compartment
 HANDLE_GRIP_OFFSET = 0.006  # m in front of the door handle's centre line to grip it
 DRAWER_INNER_FROM_HANDLE = 0.05  # m from the drawer handle's centre back to its front wall's inner face
 DRAWER_GRASP_RISE = 0.008  # m above a drawer block's middle it is grasped: the hand then passes over the drawer's walls
@@ -505,6 +506,38 @@ def centre_in_compartment(m: Motion, block: str) -> Actions:
     yield from m.move(v.tcp_pos() + [0.0, 0.0, SAFE_Z - z], rot, max_steps=60, tol=0.015, exact=True)
 
 
+def _slanted_compartment_grasp(m: Motion, block: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """For a long compartment block too wide across x for the open fingers: a grasp across
+    its short side from a hand leaning toward +y, which tilts the fingers' pinch so that the
+    hand's far end rises clear of the back wall, as (rotation, TCP position). The hand may
+    stand up to 1.5 cm toward the robot along the closing axis (the far finger then draws the
+    block in as they close). None where nothing keeps the hand in the compartment with both
+    fingertips within the block's height."""
+    v = m.view
+    if _width_along(m, block, np.array([1.0, 0.0])) <= GRASP_MAX_WIDTH:
+        return None
+    p, half_z = v.block_pos(block), v.block_half_size(block)[2]
+    lo, hi = _open_span(m)
+    heading = v.block_yaw(block)  # closing across the short side: TCP yaw along the long axis
+    yaw = min((heading + k * np.pi for k in range(-3, 4)), key=lambda y: abs(y - float(v.target_euler()[2]))
+              + 10.0 * (_wrist_overrun(m, y) > 0))
+    closing = np.array([np.sin(yaw), -np.cos(yaw), 0.0])
+    toward_robot = -closing if closing[1] > 0 else closing
+    for lean, shift in product(SLANTED_LEANS, (0.0, 0.008, 0.015)):
+        rot = lean_out(tilted_down(yaw, lean), p)  # as the motion will steer it, far out leaning on
+        tips = np.array([rot @ [0.0, side * FINGER_SPAN, 0.006] for side in (-1, 1)])  # open fingertips
+        z = SHELF_TOP + 0.003 - tips[:, 2].min()  # the lower fingertip just above the floor
+        if z + tips[:, 2].max() > p[2] + half_z - 0.004:
+            continue  # the upper fingertip would pass over the block
+        tcp = np.array([p[0], p[1], z]) + shift * toward_robot
+        off = _hand_corners(rot)
+        low = off[:, 2] + z < CABINET_TOP[1] + 0.01
+        if (tcp[1] + off[low, 1]).max() < COMPARTMENT_BACK_Y and lo + 0.003 < tcp[0] + off[low, 0].min() \
+                and tcp[0] + off[low, 0].max() < hi - 0.003:
+            return rot, tcp
+    return None
+
+
 def pick_from_compartment(m: Motion, block: str) -> Actions:
     """Grasp a block in a slider compartment with the fingers straddling it along x (the hand
     fits the compartment only that way), first pushed along x if it lies too near a wall:
@@ -514,6 +547,18 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
     yaw_now = float(v.target_euler()[2])
     yaw = min((np.pi / 2, -np.pi / 2, 3 * np.pi / 2), key=lambda y: abs(y - yaw_now) + 10.0 * (_wrist_overrun(m, y) > 0))
     yield from centre_in_compartment(m, block)
+    slanted = _slanted_compartment_grasp(m, block)
+    if slanted is not None:  # a long block lying across the compartment
+        rot, tcp = slanted
+        yield from m.grip(close=False)
+        yield from m.move(m.jitter([tcp[0], COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01, exact=True)
+        yield from m.move([tcp[0], tcp[1], SAFE_Z], rot, max_steps=40, tol=0.01, exact=True)
+        yield from m.move(tcp + [0.0, 0.0, 0.03], rot, max_steps=60, tol=0.006, exact=True)
+        yield from m.move(tcp, rot, speed=0.5 * m.config.fine_speed, max_steps=40, tol=0.003, exact=True)
+        yield from m.grip(close=True)
+        yield from m.move(v.tcp_pos() + [0.0, 0.0, 0.04], rot, speed=m.config.fine_speed, max_steps=40, tol=0.008,
+                          exact=True)
+        return
     p = v.block_pos(block)
     rot = compartment_hand(yaw, p)
     z = p[2] + 0.004
