@@ -34,7 +34,7 @@ CABINET_NEAR_Y = -0.10  # blocks behind this y are near the cabinet front
 COMPARTMENT_FRONT_Y = -0.07  # TCP y in front of the compartments, clear of the door handle
 CABINET_FRONT_Y = 0.0  # the door's front face and the cabinet walls start here
 HANDLE_FRONT_Y = -0.045  # a hand low over the work surface keeps in front of this y by the door's handle
-CABINET_LEANS = (0.0, 0.3, 0.5, 0.7)  # rad toward +y tried for a hand close in front of the cabinet
+HAND_LEANS = (0.0, 0.3, 0.5, 0.7)  # rad toward +y tried, least first, for a hand low by the cabinet
 HAND_HALF_LENGTH = 0.105  # the hand, along its closing axis
 HAND_HALF_WIDTH = 0.035  # the hand, across it
 NEIGHBOUR_RANGE = 0.13  # other blocks this close steer the closing axis away from them
@@ -67,8 +67,7 @@ COMPARTMENT_BACK_Y = 0.148  # the hand keeps in front of this y low in a compart
 FIT_MARGIN = 0.005  # m kept between a hand grasping in a compartment and its walls
 FINGER_GAP = 0.037  # m from the middle of the open hand to a finger's inner face, less a little clearance
 PUSH_ROOM = 0.04  # m between a block and a wall that the pushing fingertips need
-PUSH_LEANS = (0.0, 0.3, 0.5, 0.7)  # rad toward +y tried for a hand pushing along a compartment
-SLANTED_LEANS = (0.2, 0.3, 0.35, 0.4)  # ... and for one grasping a long block across the compartment
+SLANTED_LEANS = (0.2, 0.3, 0.35, 0.4)  # rad toward +y tried for a hand grasping a long block across a compartment
 HANDLE_GRIP_OFFSET = 0.006  # m in front of the door handle's centre line to grip it
 DRAWER_INNER_FROM_HANDLE = 0.05  # m from the drawer handle's centre back to its front wall's inner face
 DRAWER_GRASP_RISE = 0.008  # m above a drawer block's middle it is grasped: the hand then passes over the drawer's walls
@@ -92,6 +91,11 @@ def _wrist_overrun(m: Motion, yaw: float, turns: tuple[float, ...] = (0.0,)) -> 
     yaw_now = float(m.view.target_euler()[2])
     q_pred = [q7 - (yaw + t - yaw_now) for t in turns]
     return max(0.0, lo + YAW_MARGIN - min(q_pred)) + max(0.0, max(q_pred) - hi + YAW_MARGIN)
+
+
+def _closing(yaw: float) -> np.ndarray:
+    """The horizontal unit along which the fingers of a hand at TCP ``yaw`` close (heading ``yaw - pi/2``)."""
+    return np.array([np.sin(yaw), -np.cos(yaw)])
 
 
 def grasp_yaws(m: Motion, block: str, turns: tuple[float, ...] = (0.0,)) -> float:
@@ -118,7 +122,7 @@ def grasp_yaws(m: Motion, block: str, turns: tuple[float, ...] = (0.0,)) -> floa
     best, best_cost = None, np.inf
     for k, slant in product(range(-6, 7), DRAWER_SLANTS if in_drawer else (0.0,)):
         yaw = heading + k * step + slant
-        closing = np.array([np.sin(yaw), -np.cos(yaw)])  # heading yaw - pi/2
+        closing = _closing(yaw)
         if slant and _width_along(m, block, closing) > GRASP_MAX_WIDTH:
             continue
         out = _wrist_overrun(m, yaw, turns)
@@ -131,6 +135,11 @@ def grasp_yaws(m: Motion, block: str, turns: tuple[float, ...] = (0.0,)) -> floa
         if cost < best_cost:
             best, best_cost = yaw, cost
     return float(best)
+
+
+def _on_table(pos: np.ndarray) -> bool:
+    """Whether a block at ``pos`` lies on the work surface (not stacked, held or in a compartment above it)."""
+    return bool(pos[2] < TABLE_TOP + 0.03)
 
 
 def _in_drawer(pos: np.ndarray) -> bool:
@@ -177,7 +186,7 @@ def _cabinet_lean(m: Motion, yaw: float, y: float, x_lo: float, x_hi: float) -> 
     """The least lean toward +y that keeps a hand at TCP ``yaw`` and ``y``, spanning
     ``x_lo``..``x_hi``, off the cabinet and the door's handle (None: none does)."""
     front = _cabinet_front(m, x_lo, x_hi)
-    for lean in CABINET_LEANS:
+    for lean in HAND_LEANS:
         if y + _hand_corners(tilted_down(yaw, lean))[:, 1].max() < front:
             return lean
     return None
@@ -236,9 +245,9 @@ def _in_finger_way(m: Motion, block: str, yaw: float) -> str | None:
     """A table block that the open fingers would land on when grasping ``block`` at ``yaw``."""
     v = m.view
     g = v.block_pos(block)[:2]
-    closing = np.array([np.sin(yaw), -np.cos(yaw)])
+    closing = _closing(yaw)
     for other in BLOCKS:
-        if other == block or v.block_pos(other)[2] > TABLE_TOP + 0.03:
+        if other == block or not _on_table(v.block_pos(other)):
             continue
         o = v.block_pos(other)[:2]
         r = float(np.hypot(*v.block_half_size(other)[:2]))
@@ -281,7 +290,7 @@ def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0
     v = m.view
     for _ in range(tries):
         yaw, tilt, leaned = grasp_yaws(m, block, turns), lean, None
-        on_table = v.block_pos(block)[2] < TABLE_TOP + 0.03
+        on_table = _on_table(v.block_pos(block))
         if not hand_clear(m, block, yaw) and CABINET_NEAR_Y < v.block_pos(block)[1] < 0.0 \
                 and v.block_pos(block)[2] < TABLE_TOP + 0.1:
             # a stacked block cannot be raked, nor one the handle leaves no room behind
@@ -292,7 +301,7 @@ def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0
                 yield from rake_forward(m, block)
                 yaw = grasp_yaws(m, block, turns)
         crowding = _in_finger_way(m, block, yaw)
-        if crowding is not None and v.block_pos(block)[2] < TABLE_TOP + 0.03:
+        if crowding is not None and _on_table(v.block_pos(block)):
             yield from nudge_away(m, crowding, block, yaw)
             # the wrist turned while nudging
             yaw = grasp_yaws(m, block, turns) if leaned is None else (_cabinet_grasp(m, block, turns) or leaned)[0]
@@ -443,7 +452,7 @@ def _front_blocked(m: Motion, block: str, x: float) -> bool:
     v = m.view
     for other in BLOCKS:
         o = v.block_pos(other)
-        if other == block or o[2] > TABLE_TOP + 0.03 or o[1] > SHELF_FRONT_Y:
+        if other == block or not _on_table(o) or o[1] > SHELF_FRONT_Y:
             continue
         r = float(np.hypot(*v.block_half_size(other)[:2])) + FINGER_RADIUS
         if o[1] + r > COMPARTMENT_FRONT_Y and any(abs(o[0] - (x + side * FINGER_SPAN)) < r for side in (-1, 1)):
@@ -478,7 +487,7 @@ def centre_in_compartment(m: Motion, block: str) -> Actions:
     z = SHELF_TOP + 0.022
     best = None  # the least lean (and its half turn) that keeps the hand and wrist off the back
     # wall, the cabinet top and the door's top edge, pushing nearest the block's middle
-    for lean, yaw in product(PUSH_LEANS, (0.0, np.pi)):
+    for lean, yaw in product(HAND_LEANS, (0.0, np.pi)):
         rot = tilted_down(yaw, lean)
         off = _hand_corners(rot)
         low = off[:, 2] + z < CABINET_TOP[1] + 0.01
@@ -521,7 +530,7 @@ def _slanted_compartment_grasp(m: Motion, block: str) -> tuple[np.ndarray, np.nd
     heading = v.block_yaw(block)  # closing across the short side: TCP yaw along the long axis
     yaw = min((heading + k * np.pi for k in range(-3, 4)), key=lambda y: abs(y - float(v.target_euler()[2]))
               + 10.0 * (_wrist_overrun(m, y) > 0))
-    closing = np.array([np.sin(yaw), -np.cos(yaw), 0.0])
+    closing = np.append(_closing(yaw), 0.0)
     toward_robot = -closing if closing[1] > 0 else closing
     for lean, shift in product(SLANTED_LEANS, (0.0, 0.008, 0.015)):
         rot = lean_out(tilted_down(yaw, lean), p)  # as the motion will steer it, far out leaning on
@@ -621,7 +630,7 @@ def push(m: Motion, block: str, sign: int) -> Actions:
     # close in front of the cabinet the fingers lean toward +y, the hand clear of the door's handle
     span = sorted((back, back + sign * 0.16))
     lean = _cabinet_lean(m, 1.5, p[1], span[0] - HAND_HALF_LENGTH, span[1] + HAND_HALF_LENGTH)
-    lean = CABINET_LEANS[-1] if lean is None else lean
+    lean = HAND_LEANS[-1] if lean is None else lean
     rot = tilted_down(1.5, lean) if lean else top_down(1.5)
     z = TABLE_TOP + 0.015
     ahead = np.array([sign, 0.0])
@@ -861,6 +870,18 @@ def clear_compartment(m: Motion) -> Actions:
         yield from slide_door(m, +1)
 
 
+def _push_door_home(m: Motion, sign: int, pos: np.ndarray, rot: np.ndarray | None) -> Actions:
+    """Push the hand from ``pos`` along x by what is left of the door's travel toward its end
+    (``sign`` +1: q up, the door toward -x) until it gets there, then hold it still a moment
+    so that it comes to rest."""
+    v = m.view
+    goal_q = v.variant.slider_travel if sign > 0 else 0.0
+    left = abs(goal_q - v.joint(SLIDER))
+    yield from m.push([pos[0] - sign * (left + 0.01), pos[1], pos[2]], rot, max_steps=90,
+                      until=lambda: abs(v.joint(SLIDER) - goal_q) < DOOR_SLACK / 2)
+    yield from m.hold(DOOR_SETTLE)
+
+
 def nudge_door_holding(m: Motion) -> Actions:
     """With a block held, push a part-way door to its end by the side of its handle with the
     block or a finger, whichever stands out further, the hand's body above the door."""
@@ -868,9 +889,7 @@ def nudge_door_holding(m: Motion) -> Actions:
     block = v.held_block()
     q, travel = v.joint(SLIDER), v.variant.slider_travel
     sign = 1 if q >= travel / 2 else -1  # +1: the door goes on toward -x
-    goal_q = travel if sign > 0 else 0.0
-    yaw = float(v.target_euler()[2])
-    closing = np.abs([np.sin(yaw), np.cos(yaw)])  # |closing axis| along x and y
+    closing = np.abs(_closing(float(v.target_euler()[2])))  # |closing axis| along x and y
     finger = v.gripper_width() / 2 + 0.01  # the outer face of a finger from the middle
     reach = [max(_half_extent(m, block, a), finger * closing[a] + FINGER_HALF_WIDTH * closing[1 - a]) for a in (0, 1)]
     h = v.geom_pos("slider_handle")
@@ -879,9 +898,7 @@ def nudge_door_holding(m: Motion) -> Actions:
     yield from m.move([v.tcp_pos()[0], v.tcp_pos()[1], HOLDING_CLEAR_Z], None, max_steps=40, tol=0.015)
     yield from m.move(m.jitter([x + sign * 0.02, y, HOLDING_CLEAR_Z]), None, max_steps=100, tol=0.01)
     yield from m.move([x, y, HANDLE_NUDGE_Z], None, speed=m.config.fine_speed, max_steps=50, tol=0.006)
-    yield from m.push([x - sign * (abs(goal_q - q) + 0.01), y, HANDLE_NUDGE_Z], None, max_steps=90,
-                      until=lambda: abs(v.joint(SLIDER) - goal_q) < DOOR_SLACK / 2)
-    yield from m.hold(DOOR_SETTLE)
+    yield from _push_door_home(m, sign, np.array([x, y, HANDLE_NUDGE_Z]), None)
     p = v.tcp_pos()
     yield from m.move([p[0] + sign * 0.02, p[1] - 0.03, HOLDING_CLEAR_Z], None, max_steps=40, tol=0.015)
 
@@ -900,13 +917,7 @@ def slide_door(m: Motion, sign: int) -> Actions:
     yield from m.move(m.jitter([h[0], grip_y, max(grip_z + 0.08, DOOR_CLEAR_Z)]), rot, max_steps=100, tol=0.01)
     yield from m.move([h[0], grip_y, grip_z], rot, speed=m.config.fine_speed, max_steps=40)
     yield from m.grip(close=True)
-    start = v.joint(SLIDER)
-    travel = v.variant.slider_travel
-    goal_q = travel if sign > 0 else 0.0
-    p = v.tcp_pos()
-    yield from m.push([p[0] - (goal_q - start) - sign * 0.01, p[1], p[2]], rot, max_steps=90,
-                      until=lambda: abs(v.joint(SLIDER) - goal_q) < DOOR_SLACK / 2)
-    yield from m.hold(DOOR_SETTLE)  # let the door come to rest before letting go of it
+    yield from _push_door_home(m, sign, v.tcp_pos(), rot)
     yield from m.grip(close=False)
     p = v.tcp_pos()
     yield from m.move([p[0], p[1] - 0.05, p[2] + 0.05], rot, max_steps=40, tol=0.015)
