@@ -462,6 +462,13 @@ def _front_blocked(m: Motion, block: str, x: float) -> bool:
     return False
 
 
+def _straddled(m: Motion, block: str) -> bool:
+    """Whether the open fingers of a hand closing along x that fits the open compartment
+    straddle the block."""
+    gap = abs(_compartment_grasp_x(m, block) - m.view.block_pos(block)[0])
+    return gap < max(0.003, FINGER_GAP - _half_extent(m, block, 0))
+
+
 def centre_in_compartment(m: Motion, block: str) -> Actions:
     """Slide a compartment block along x, pushed by the closed fingertips, until a hand
     closing along x fits around it: the hand spans 21 cm, a compartment 28 cm, so a block
@@ -472,8 +479,8 @@ def centre_in_compartment(m: Motion, block: str) -> Actions:
     v = m.view
     fit_lo, fit_hi = _hand_fit(m)
     p = v.block_pos(block)
-    if abs(_compartment_grasp_x(m, block) - p[0]) < max(0.003, FINGER_GAP - _half_extent(m, block, 0)):
-        return  # the open fingers straddle it from a hand that fits
+    if _straddled(m, block):
+        return
     sign = 1 if p[0] < fit_lo else -1
     wall = _open_span(m)[0 if sign > 0 else 1]
     ext_y = _half_extent(m, block, 1)
@@ -518,20 +525,26 @@ def centre_in_compartment(m: Motion, block: str) -> Actions:
 
 
 def _slanted_compartment_grasp(m: Motion, block: str) -> tuple[np.ndarray, np.ndarray] | None:
-    """For a long compartment block too wide across x for the open fingers: a grasp across
-    its short side from a hand leaning toward +y, which tilts the fingers' pinch so that the
-    hand's far end rises clear of the back wall, as (rotation, TCP position). The hand may
-    stand up to 1.5 cm toward the robot along the closing axis (the far finger then draws the
-    block in as they close). None where nothing keeps the hand in the compartment with both
-    fingertips within the block's height."""
+    """For a compartment block that a hand closing along x cannot take (a long block lying
+    across, too wide for the open fingers, or one left too near a wall or the door's edge): a
+    grasp closing across the side nearest y, from a hand lying along y (3 cm wide across x)
+    and leaning toward +y, which tilts the fingers' pinch so that the hand's far end rises
+    clear of the back wall, as (rotation, TCP position). The hand may stand up to 1.5 cm
+    toward the robot along the closing axis (the far finger then draws the block in as they
+    close). None where nothing keeps the hand in the compartment with both fingertips within
+    the block's height."""
     v = m.view
-    if _width_along(m, block, np.array([1.0, 0.0])) <= GRASP_MAX_WIDTH:
+    if _width_along(m, block, np.array([1.0, 0.0])) <= GRASP_MAX_WIDTH and _straddled(m, block):
         return None
     p, half_z = v.block_pos(block), v.block_half_size(block)[2]
     lo, hi = _open_span(m)
-    heading = v.block_yaw(block)  # closing across the short side: TCP yaw along the long axis
-    yaw = min((heading + k * np.pi for k in range(-3, 4)), key=lambda y: abs(y - float(v.target_euler()[2]))
-              + 10.0 * (_wrist_overrun(m, y) > 0))
+    heading = v.block_yaw(block)
+    # TCP yaws along a side of the block that leave the fingers closing across one they span,
+    # the closing axis nearest y first
+    sides = [heading + k * np.pi / 2 for k in range(-6, 7)] + [k * np.pi for k in range(-2, 3)]
+    sides = [y for y in sides if _width_along(m, block, _closing(y)) <= GRASP_MAX_WIDTH]
+    yaw_now = float(v.target_euler()[2])
+    yaw = min(sides, key=lambda y: (_wrist_overrun(m, y) > 0, round(abs(_closing(y)[0]), 2), abs(y - yaw_now)))
     closing = np.append(_closing(yaw), 0.0)
     toward_robot = -closing if closing[1] > 0 else closing
     for lean, shift in product(SLANTED_LEANS, (0.0, 0.008, 0.015)):
