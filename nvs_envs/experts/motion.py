@@ -171,10 +171,13 @@ class Motion:
 
     def move(self, pos: np.ndarray, rot: np.ndarray | None = None, *, speed: float | None = None,
              tol: float = 0.006, rot_tol: float = 0.06, max_steps: int = 80,
-             until: Callable[[], bool] | None = None, exact: bool = False) -> Actions:
+             until: Callable[[], bool] | None = None, exact: bool = False, leash: float | None = None) -> Actions:
         """Drive the target to ``pos`` (and rotation ``rot``), then wait for the TCP to
         arrive within ``tol`` m / ``rot_tol`` rad; stop early when ``until()`` holds.
-        ``exact`` keeps ``rot`` as given (grasps whose wrist turn was planned)."""
+        ``exact`` keeps ``rot`` as given (grasps whose wrist turn was planned). With a
+        ``leash`` the target waits while the TCP lags it by more than that many metres:
+        where the arm, stretched out, swings joints 1 and 3 against their torque limits, a
+        target running ahead would drag the hand off its straight line."""
         pos = np.asarray(pos, float)
         rot = self._resolve(rot, pos, exact)
         s = self._speed(speed)
@@ -186,7 +189,10 @@ class Motion:
             rerr = 0.0 if rot is None else _angle(v.tcp_mat(), rot)
             if err < tol and rerr < rot_tol and np.linalg.norm(v.target_pos() - pos) < 1e-3:
                 return
-            yield self._emit(self._action(pos, rot, s))
+            action = self._action(pos, rot, s)
+            if leash is not None and np.linalg.norm(v.target_pos() - v.tcp_pos()) > leash:
+                action[:3] = 0.0
+            yield self._emit(action)
 
     def push(self, pos: np.ndarray, rot: np.ndarray | None = None, *, speed: float | None = None,
              max_steps: int = 80, until: Callable[[], bool] | None = None, exact: bool = False) -> Actions:

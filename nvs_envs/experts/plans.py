@@ -69,6 +69,7 @@ FINGER_GAP = 0.037  # m from the middle of the open hand to a finger's inner fac
 PUSH_ROOM = 0.04  # m between a block and a wall that the pushing fingertips need
 REACH_IN_SPEED = 0.4  # a hand moving in over a compartment at SAFE_Z, the arm stretched out: faster, its
 # joints (at their torque limits) lag the target and the hand swings off course
+REACH_IN_LEASH = 0.02  # m the target may run ahead of the TCP there
 SLANTED_LEANS = (0.2, 0.3, 0.35, 0.4)  # rad toward +y tried for a hand grasping a long block across a compartment
 HANDLE_GRIP_OFFSET = 0.006  # m in front of the door handle's centre line to grip it
 DRAWER_INNER_FROM_HANDLE = 0.05  # m from the drawer handle's centre back to its front wall's inner face
@@ -516,7 +517,7 @@ def centre_in_compartment(m: Motion, block: str) -> Actions:
     goal = min(fit_lo + 0.01, mid) if sign > 0 else max(fit_hi - 0.01, mid)
     yield from m.grip(close=True)
     yield from m.move(m.jitter([x, COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01, exact=True)
-    yield from m.move([x, y, SAFE_Z], rot, speed=REACH_IN_SPEED, max_steps=80, tol=0.01, exact=True)
+    yield from m.move([x, y, SAFE_Z], rot, speed=REACH_IN_SPEED, leash=REACH_IN_LEASH, max_steps=80, tol=0.01, exact=True)
     yield from m.move([x, y, z], rot, speed=m.config.fine_speed, max_steps=60, tol=0.006, exact=True)
     yield from m.push([x + goal - p[0], y, z], rot, max_steps=80, exact=True,
                       until=lambda: sign * (v.block_pos(block)[0] - goal) > -0.003)
@@ -576,7 +577,7 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
         rot, tcp = slanted
         yield from m.grip(close=False)
         yield from m.move(m.jitter([tcp[0], COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01, exact=True)
-        yield from m.move([tcp[0], tcp[1], SAFE_Z], rot, speed=REACH_IN_SPEED, max_steps=80, tol=0.01, exact=True)
+        yield from m.move([tcp[0], tcp[1], SAFE_Z], rot, speed=REACH_IN_SPEED, leash=REACH_IN_LEASH, max_steps=80, tol=0.01, exact=True)
         yield from m.move(tcp + [0.0, 0.0, 0.03], rot, max_steps=60, tol=0.006, exact=True)
         yield from m.move(tcp, rot, speed=0.5 * m.config.fine_speed, max_steps=40, tol=0.003, exact=True)
         yield from m.grip(close=True)
@@ -590,7 +591,7 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
     x = _compartment_grasp_x(m, block)
     yield from m.move(m.jitter([x, COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01)
     if _front_blocked(m, block, x):  # a table block in front: down into the compartment from above
-        yield from m.move([x, p[1], SAFE_Z], rot, speed=REACH_IN_SPEED, max_steps=80, tol=0.01)
+        yield from m.move([x, p[1], SAFE_Z], rot, speed=REACH_IN_SPEED, leash=REACH_IN_LEASH, max_steps=80, tol=0.01)
         p = v.block_pos(block)
         yield from m.move([x, p[1], z + 0.03], rot, max_steps=60, tol=0.008)
     else:  # down in front of it and in at grasp height, the open fingers passing beside it
