@@ -169,6 +169,34 @@ def _drawer_clear(m: Motion, block: str, closing: np.ndarray) -> bool:
     return min(fingers_y) > front + FINGER_RADIUS + 0.004 and p[1] + reach < TABLE_FRONT_Y - 0.003
 
 
+def _drawer_shift(m: Motion, block: str, yaw: float) -> np.ndarray:
+    """How far (x, y) to move a top-down grasp of a drawer block at TCP ``yaw`` along the
+    closing axis so that the open fingers come down clear of the drawer's front and side
+    walls: the fingers, 8 cm apart, may stand off-centre by what the block leaves them
+    (they centre it as they close). The least such shift, or as much as there is."""
+    v = m.view
+    p = v.block_pos(block)[:2]
+    c = _closing(yaw)
+    room = max(0.0, FINGER_GAP - _width_along(m, block, c) / 2)
+    front = v.geom_pos("drawer_handle")[1] + DRAWER_INNER_FROM_HANDLE + FINGER_RADIUS + 0.004
+    left = v.geom_box("drawer_side_l")[1][0] + FINGER_RADIUS + 0.003
+    right = v.geom_box("drawer_side_r")[0][0] - FINGER_RADIUS - 0.003
+    lo, hi = -room, room  # the shift t along c: each finger at p + (t +- FINGER_SPAN) c
+    for side in (-1.0, 1.0):
+        for axis, bound, above in ((1, front, True), (0, left, True), (0, right, False)):
+            k = c[axis]
+            if abs(k) < 1e-6:
+                continue
+            # finger coordinate p[axis] + (t + side * FINGER_SPAN) * k against the bound
+            t_edge = (bound - p[axis]) / k - side * FINGER_SPAN
+            if (k > 0) == above:
+                lo = max(lo, t_edge)
+            else:
+                hi = min(hi, t_edge)
+    t = 0.0 if lo <= 0.0 <= hi else (lo if lo > 0.0 else hi)
+    return float(np.clip(t, -room, room)) * c
+
+
 def hand_clear(m: Motion, block: str, yaw: float) -> bool:
     """Whether a top-down grasp of ``block`` at TCP ``yaw`` keeps the hand off the cabinet
     and the door's handle."""
@@ -310,12 +338,13 @@ def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0
             yaw = grasp_yaws(m, block, turns) if leaned is None else (_cabinet_grasp(m, block, turns) or leaned)[0]
         rot = tilted_down(yaw, tilt) if tilt else top_down(yaw)
         p = v.block_pos(block)
-        above = np.array([p[0], p[1], max(p[2] + 0.09, min(SAFE_Z, p[2] + 0.14))])
+        shift = np.append(_drawer_shift(m, block, yaw), 0.0) if _in_drawer(p) else np.zeros(3)
+        above = np.array([p[0], p[1], max(p[2] + 0.09, min(SAFE_Z, p[2] + 0.14))]) + shift
         exact = turns != (0.0,)
         yield from m.move(m.jitter(above), rot, max_steps=100, tol=0.01, exact=exact)
         yield from m.grip(close=False)
         p = v.block_pos(block)
-        grasp = np.array([p[0], p[1], p[2] + (DRAWER_GRASP_RISE if _in_drawer(p) else -0.004)])
+        grasp = np.array([p[0], p[1], p[2] + (DRAWER_GRASP_RISE if _in_drawer(p) else -0.004)]) + shift
         yield from m.move(m.jitter(grasp, contact=True), rot, speed=m.config.fine_speed, max_steps=60, exact=exact)
         yield from m.grip(close=True)
         if v.held_block() == block:

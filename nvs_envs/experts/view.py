@@ -26,7 +26,8 @@ class DeskView:
         self.sim = sim
         m = sim.model
         self._geom = {name: m.geom(name).id for name in
-                      ("drawer_handle", "slider_handle", "button_cap", "switch_lever", "slider_door")}
+                      ("drawer_handle", "slider_handle", "button_cap", "switch_lever", "slider_door",
+                       "drawer_side_l", "drawer_side_r")}
         self.pos_step = sim.controller.config.pos_step
         self.rot_step = sim.controller.config.rot_step
 
@@ -74,6 +75,12 @@ class DeskView:
     def geom_pos(self, name: str) -> np.ndarray:
         """World position of one of the articulated parts' geoms (handles, button cap, lever)."""
         return self.sim.data.geom_xpos[self._geom[name]].copy()
+
+    def geom_box(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """World corners (low, high) of one of those geoms that is an axis-aligned box (the drawer's walls)."""
+        g = self._geom[name]
+        half = self.sim.model.geom_size[g]
+        return self.sim.data.geom_xpos[g] - half, self.sim.data.geom_xpos[g] + half
 
     def joint(self, which: int) -> float:
         """Slider, drawer, button or switch joint (indices of :mod:`nvs_envs.state`)."""
