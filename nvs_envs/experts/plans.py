@@ -47,6 +47,7 @@ HOLDING_CLEAR_Z = 0.70  # TCP height at which a held block passes over the door'
 HANDLE_NUDGE_Z = 0.56  # TCP height nudging the handle with a full hand: its body clears the door's top
 HANDLE_HALF_WIDTH = 0.008  # m: the door handle's bar, half its width along x
 ROTATE_LIFT = 0.06  # m a block is lifted to be turned
+ROTATE_HANDLE_RISE = 0.02  # m more it is lifted there: the hand's body then passes over the handle's top
 ROTATE_AWAY = 0.07  # m a block taken close in front of the cabinet is carried out from it to be turned
 FINGER_SPAN = 0.048  # m from the grasp point to each open finger
 FINGER_RADIUS = 0.015
@@ -351,10 +352,24 @@ def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0
             break
         yield from m.grip(close=False)
         yield from m.move(v.tcp_pos() + [0.0, 0.0, 0.08], rot, max_steps=30, tol=0.015)
+    if leaned is not None and v.held_block() == block:
+        yield from _slide_from_under_handle(m, block)
     if lift > 0:
         target = v.tcp_pos() + [0.0, 0.0, lift]
         yield from m.move(target, None, speed=m.config.fine_speed, max_steps=60, tol=0.01)
     return leaned is not None
+
+
+def _slide_from_under_handle(m: Motion, block: str) -> Actions:
+    """Draw a held block that lies partly under the door's handle (its bar hangs 4.5 cm above
+    the work surface, a block stands 4 cm) out toward -y along the table before lifting it:
+    lifted there, the fingers strike the bar and the block slips out."""
+    v = m.view
+    p, h = v.block_pos(block), v.geom_pos("slider_handle")
+    ext_x = _half_extent(m, block, 0) + FINGER_HALF_WIDTH
+    out = p[1] + _half_extent(m, block, 1) - (HANDLE_FRONT_Y - 0.006)
+    if out > 0 and abs(p[0] - h[0]) < ext_x + HANDLE_HALF_WIDTH:
+        yield from m.move(v.tcp_pos() + [0.0, -out, 0.002], None, speed=m.config.fine_speed, max_steps=30, tol=0.004)
 
 
 def release_at(m: Motion, pos: np.ndarray, rot: np.ndarray | None = None, *, retreat: float = 0.08,
@@ -645,17 +660,21 @@ def rotate(m: Motion, block: str, sign: int) -> Actions:
     yield from m.lift_clear()
     # turn 6 cm up: the hand, long along its closing axis, sweeps toward the door handle
     v = m.view
-    if (yield from pick(m, block, lift=ROTATE_LIFT, turns=(0.0, turn))):  # taken leaning in front
-        # of the cabinet: out from it to turn
-        yield from m.move(v.tcp_pos() - [0.0, ROTATE_AWAY, 0.0], None, speed=m.config.fine_speed, max_steps=40,
-                          tol=0.01)
+    leaned = yield from pick(m, block, lift=ROTATE_LIFT, turns=(0.0, turn))
+    low = v.tcp_pos()[2] - ROTATE_LIFT
+    if leaned:  # taken leaning in front of the cabinet: out from it, and up over the door's
+        # handle (the turning hand's end sweeps 3 cm in front of it)
+        # (ROTATE_AWAY from where the block began: the task fails a block moved 0.1 m)
+        away = max(0.0, v.block_pos(block)[1] - (m.start_blocks[block][1] - ROTATE_AWAY))
+        yield from m.move(v.tcp_pos() + [0.0, -away, ROTATE_HANDLE_RISE], None, speed=m.config.fine_speed,
+                          max_steps=40, tol=0.01)
     yaw = float(v.target_euler()[2]) + turn
     rot = top_down(yaw)
     yield from m.move(v.tcp_pos(), rot, speed=m.config.speed, max_steps=80, rot_tol=0.08, exact=True)
     p = v.tcp_pos()
     # let go a few millimetres above the table: the task ends as the block lands, and a block
     # the fingers no longer touch can be the start of any next task (push_into_drawer needs it)
-    yield from m.move(p - [0.0, 0.0, ROTATE_LIFT - 0.006], rot, speed=m.config.fine_speed, max_steps=40, exact=True)
+    yield from m.move([p[0], p[1], low + 0.006], rot, speed=m.config.fine_speed, max_steps=40, exact=True)
     yield from m.grip(close=False)
     yield from m.move(v.tcp_pos() + [0.0, 0.0, 0.08], rot, max_steps=30, tol=0.015)
 
