@@ -52,6 +52,8 @@ ROTATE_AWAY = 0.07  # m a block taken close in front of the cabinet is carried o
 FINGER_SPAN = 0.048  # m from the grasp point to each open finger
 FINGER_RADIUS = 0.015
 BUTTON_RADIUS = 0.032  # the button's cap: fingers coming down on it would toggle the LED
+PUSH_SLOPE_RUN = 0.08  # m of x travel, at least, over which a push line sidesteps the button
+PUSH_SLOPE_MAX = 0.6  # dy/dx: the steepest such line (a slanted push slips off a block's corner)
 SLIDE_MAX = 0.12  # m a block is pushed sideways over the drawer at most; further it is carried
 COMPARTMENT_LEAN_FROM = 0.2  # rad of reach lean beyond which compartments are reached leaning back
 COMPARTMENT_TILT = 0.5  # rad the fingers lean toward +y inside a compartment
@@ -697,7 +699,8 @@ def push(m: Motion, block: str, sign: int) -> Actions:
     lean = HAND_LEANS[-1] if lean is None else lean
     rot = tilted_down(1.5, lean) if lean else top_down(1.5)
     z = TABLE_TOP + 0.015
-    ahead = np.array([sign, 0.0])
+    k = _button_slope(m, block, sign)  # the push line's dy per unit of x travel (past the button)
+    ahead = np.array([sign, k]) / np.hypot(1.0, k)
     yield from m.move(m.jitter([back, p[1], SAFE_Z - 0.05]), rot, max_steps=100, tol=0.01)
     yield from m.move([back, p[1], z], rot, speed=m.config.fine_speed, max_steps=50)
     start_x = m.start_blocks[block][0]  # the task's push travel counts from its start
@@ -705,29 +708,50 @@ def push(m: Motion, block: str, sign: int) -> Actions:
     def moved() -> float:
         return sign * float(v.block_pos(block)[0] - start_x)
 
-    yield from m.push([back + sign * 0.16, p[1], z], rot, max_steps=80, until=lambda: moved() > FLICK_FROM)
+    yield from m.push([back + sign * 0.16, p[1] + k * 0.16, z], rot, max_steps=80, until=lambda: moved() > FLICK_FROM)
     for attempt in range(FLICK_TRIES):
         if moved() > PUSH_MIN_DX or moved() < FLICK_FROM - 0.01:  # done, or lost (planned afresh)
             break
         if v.snapshot().contacts[block] - {"robot", "table"}:
             break  # pressed against something (it ends touching it anyway): push on through
-        y = v.block_pos(block)[1]
+        x, y = v.block_pos(block)[:2]
         if attempt:  # a run-up from behind the block, which lies a little short of the mark
-            behind = v.block_pos(block)[0] - sign * (_half_extent(m, block, 0) + FLICK_RUN_UP)
+            run_up = _half_extent(m, block, 0) + FLICK_RUN_UP
+            behind = [x - sign * run_up, y - k * run_up]
             yield from m.move(v.tcp_pos() + [-sign * 0.01, 0.0, 0.05], rot, max_steps=30, tol=0.01)
-            yield from m.move([behind, y, z + 0.05], rot, max_steps=40, tol=0.005)
-            yield from m.move([behind, y, z], rot, speed=m.config.fine_speed, max_steps=40, tol=0.003)
+            yield from m.move([*behind, z + 0.05], rot, max_steps=40, tol=0.005)
+            yield from m.move([*behind, z], rot, speed=m.config.fine_speed, max_steps=40, tol=0.003)
         before = moved()
-        yield from m.lead_push([start_x, y, z], ahead, FLICK_LEAD, rot, max_steps=30, until=_flick_braking(moved))
+        # along the push line through the block, anchored (and the hand's reach lean taken) at its start
+        anchor = [start_x, y + k * sign * (start_x - x), z]
+        yield from m.lead_push(anchor, ahead, FLICK_LEAD, rot, max_steps=30, until=_flick_braking(moved))
         yield from m.brake(ahead)
         yield from m.hold(6)
         if moved() - before < min(FLICK_HELD_UP, (PUSH_MIN_DX - before) / 2):
             break  # held up (against something): push on steadily instead
     if FLICK_FROM - 0.01 < moved() < PUSH_MIN_DX:
         y = v.block_pos(block)[1]
-        yield from m.push([v.tcp_pos()[0] + sign * 0.1, y, z], rot, max_steps=80,
+        yield from m.push([v.tcp_pos()[0] + sign * 0.1, y + k * 0.1, z], rot, max_steps=80,
                           until=lambda: moved() > PUSH_MIN_DX + 0.015)
     yield from m.move(v.tcp_pos() + [-sign * 0.02, 0.0, 0.1], rot, max_steps=30, tol=0.015)
+
+
+def _button_slope(m: Motion, block: str, sign: int) -> float:
+    """The dy per unit of x travel of a push line that takes a block pushed along x past the
+    button's cap instead of into it (it would stop there, or press it): toward the cabinet
+    side of the cap unless the block lies on the far side and the work surface leaves room
+    there; 0 where the cap is out of the way."""
+    v = m.view
+    p, b = v.block_pos(block), v.geom_pos("button_cap")
+    hx, hy = _half_extent(m, block, 0), _half_extent(m, block, 1)
+    lo, hi = sorted((p[0] - sign * hx, p[0] + sign * (PUSH_MIN_DX + 0.03 + hx)))
+    clear = BUTTON_RADIUS + hy + 0.008
+    if not lo - BUTTON_RADIUS < b[0] < hi + BUTTON_RADIUS or abs(p[1] - b[1]) >= clear:
+        return 0.0
+    below = b[1] - clear
+    goal = below if p[1] < b[1] and below > TABLE_FRONT_Y + hy + 0.01 else b[1] + clear
+    run = max(PUSH_SLOPE_RUN, sign * (b[0] - p[0]) - hx - BUTTON_RADIUS)  # x travel before it meets the cap
+    return float(np.clip((goal - p[1]) / run, -PUSH_SLOPE_MAX, PUSH_SLOPE_MAX))
 
 
 def _flick_braking(moved: Callable[[], float]) -> Callable[[], bool]:
