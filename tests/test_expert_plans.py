@@ -1,5 +1,6 @@
 """Expert plans in start states that need their less common moves: a compartment block by the
-wall, a long drawer block under the desk edge, a part-way door in the way of a full hand."""
+wall or the door's edge, drawer blocks under the desk edge or by a side wall, a part-way door in
+the way of a full hand, a block under the door's handle, the button in a push's way."""
 
 from __future__ import annotations
 
@@ -104,3 +105,65 @@ def test_a_long_block_lying_across_a_compartment_is_taken_with_a_slanted_pinch()
     assert plans._width_along(motion, "pink_block", np.array([1.0, 0.0])) > plans.GRASP_MAX_WIDTH  # too wide across x
     assert plans._slanted_compartment_grasp(motion, "pink_block") is not None
     assert _run(env, "lift_pink_block_slider")
+
+
+def test_a_block_by_the_door_edge_with_no_room_to_push_is_taken_with_a_slanted_pinch():
+    env = DeskEnv(scene="C", obs_mode="state", task="lift_blue_block_slider")  # blue: the small block in C
+    edge = env.sim.variant.slider_x  # door on the right: the left compartment is open up to here
+    _start(env, "lift_blue_block_slider", 0, "blue_block", edge - 0.053, 0.065, 0.3, slider=0.0)
+    motion = make_expert("lift_blue_block_slider", env).motion
+    assert not plans._straddled(motion, "blue_block")  # a hand closing along x does not fit around it
+    rot, _ = plans._slanted_compartment_grasp(motion, "blue_block")
+    assert abs(rot[1, 1]) > 0.9  # the fingers close along y (the TCP's y axis)
+    assert _run(env, "lift_blue_block_slider")
+
+
+def test_a_leashed_move_keeps_the_target_near_the_hand():
+    lags = {}
+    for leash in (None, 0.02):
+        env = DeskEnv(scene="C", obs_mode="state", task="lift_blue_block_slider")
+        env.reset(seed=0)
+        motion = make_expert("lift_blue_block_slider", env).motion
+        view, worst = motion.view, 0.0
+        for action in motion.move([-0.05, 0.06, 0.6], top_down(np.pi / 2), max_steps=80, leash=leash):
+            env.step(action)
+            worst = max(worst, float(np.linalg.norm(view.target_pos() - view.tcp_pos())))
+        lags[leash] = worst
+    assert lags[None] > 0.05  # a free target runs well ahead of the stretched-out arm
+    assert lags[0.02] < 0.02 + 0.025  # at most one step (1.6 cm) beyond the leash
+
+
+def test_a_drawer_grasp_stands_off_the_side_wall():
+    env = DeskEnv(scene="D", obs_mode="state", task="lift_pink_block_drawer")  # pink: the long block in D
+    x = env.sim.variant.drawer_x + 0.16  # its side 3 cm from the drawer's right wall
+    _start(env, "lift_pink_block_drawer", 0, "pink_block", x, -0.3, np.pi / 2, drawer=0.22)
+    motion = make_expert("lift_pink_block_drawer", env).motion
+    shift = plans._drawer_shift(motion, "pink_block", plans.grasp_yaws(motion, "pink_block"))
+    assert shift[0] < -0.005  # away from the wall, along x (the closing axis)
+    drawer = []
+    assert _run(env, "lift_pink_block_drawer", watch=lambda: drawer.append(motion.view.joint(DRAWER)))
+    assert min(drawer) > 0.2  # no finger came down on the wall and pushed the drawer in
+
+
+def test_a_block_under_the_door_handle_is_drawn_out_before_it_is_turned():
+    env = DeskEnv(scene="A", obs_mode="state", task="rotate_pink_block_right")  # pink: the small block in A
+    env.reset(seed=0, options={"task": "rotate_pink_block_right"})
+    handle = DeskView(env).geom_pos("slider_handle")
+    _start(env, "rotate_pink_block_right", 0, "pink_block", handle[0], -0.033, -0.7, slider=0.0)
+    view = DeskView(env)
+    start = view.block_pos("pink_block")
+    assert start[1] + 0.02 > plans.HANDLE_FRONT_Y  # partly under the handle's bar
+    assert _run(env, "rotate_pink_block_right")
+    assert np.linalg.norm(view.block_pos("pink_block")[:2] - start[:2]) < 0.1  # the task's limit
+
+
+def test_a_push_slants_past_the_button():
+    env = DeskEnv(scene="C", obs_mode="state", task="push_red_block_left")  # red: the long block in C
+    env.reset(seed=0, options={"task": "push_red_block_left"})
+    button = DeskView(env).geom_pos("button_cap")
+    _start(env, "push_red_block_left", 0, "red_block", button[0] + 0.13, button[1] + 0.022, 0.0)
+    motion = make_expert("push_red_block_left", env).motion
+    assert plans._button_slope(motion, "red_block", -1) > 0.1  # passes on the cabinet side of the cap
+    led = motion.view.led()
+    assert _run(env, "push_red_block_left")
+    assert motion.view.led() == led  # the cap was not pressed
