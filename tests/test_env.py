@@ -190,6 +190,19 @@ def test_single_task_env_starts_feasible_and_terminates_on_success():
     env.close()
 
 
+def test_a_stack_that_settles_off_its_base_is_drawn_again():
+    from nvs_envs.tasks import feasible_tasks, symbolic_state
+
+    # in C the long red block, stacked on a small base near the cabinet, can overhang onto
+    # the door (seed 7) or land with its base on a table block (seeds 11, 17)
+    env = gym.make(nvs_envs.task_env_id("unstack_block"), obs_mode="state", scene="C")
+    u = env.unwrapped
+    for seed in range(20):
+        env.reset(seed=seed)
+        assert "unstack_block" in feasible_tasks(symbolic_state(u.sim.snapshot(), u.sim.variant)), seed
+    env.close()
+
+
 def test_shaped_reward_is_dense():
     env = gym.make("nvs_envs/OpenDrawer-v0", obs_mode="state", reward="shaped")
     env.reset(seed=0)

@@ -35,6 +35,7 @@ ACTION_MODES = ("relative", "absolute")
 REWARDS = ("sparse", "shaped")
 RESET_OPTIONS = ("robot_obs", "scene_obs", "task", "sim_state")
 MAX_INSTRUCTION = 128
+START_TRIES = 50  # sampled start layouts tried before reset gives up
 
 
 @dataclass(frozen=True)
@@ -131,8 +132,16 @@ class DeskEnv(gym.Env):
                 scene_obs = self._sample_start(task)[0]
             self.sim.set_from_obs(robot_obs, scene_obs)
         else:
-            scene_obs, grasped, settle = self._sample_start(task)
-            self._apply_start(scene_obs, grasped, settle)
+            # a sampled layout can fail to be what it was drawn as once the blocks settle (a
+            # stacked block overhanging onto the door, a base landing on a table block): draw
+            # again until the task is feasible from the start the physics made of it
+            for _ in range(START_TRIES):
+                scene_obs, grasped, settle = self._sample_start(task)
+                self._apply_start(scene_obs, grasped, settle)
+                if task is None or task in feasible_tasks(symbolic_state(self.sim.snapshot(), self.sim.variant)):
+                    break
+            else:
+                raise RuntimeError(f"{START_TRIES} sampled starts for {task!r} all settled where it is not feasible")
         self._start = self.sim.snapshot()
         if task is None:
             sym = symbolic_state(self._start, self.sim.variant)
