@@ -744,14 +744,13 @@ def _button_slope(m: Motion, block: str, sign: int) -> float:
     v = m.view
     p, b = v.block_pos(block), v.geom_pos("button_cap")
     hx, hy = _half_extent(m, block, 0), _half_extent(m, block, 1)
-    lo, hi = sorted((p[0] - sign * hx, p[0] + sign * (PUSH_MIN_DX + 0.03 + hx)))
     clear = BUTTON_RADIUS + hy + 0.008
-    if not lo - BUTTON_RADIUS < b[0] < hi + BUTTON_RADIUS or abs(p[1] - b[1]) >= clear:
-        return 0.0
+    ahead = sign * (b[0] - p[0]) - hx - BUTTON_RADIUS  # x travel before it meets the cap
+    if not 0.0 < ahead < PUSH_MIN_DX or abs(p[1] - b[1]) >= clear:
+        return 0.0  # the cap is behind it, beyond the task's mark, or to one side
     below = b[1] - clear
     goal = below if p[1] < b[1] and below > TABLE_FRONT_Y + hy + 0.01 else b[1] + clear
-    run = max(PUSH_SLOPE_RUN, sign * (b[0] - p[0]) - hx - BUTTON_RADIUS)  # x travel before it meets the cap
-    return float(np.clip((goal - p[1]) / run, -PUSH_SLOPE_MAX, PUSH_SLOPE_MAX))
+    return float(np.clip((goal - p[1]) / max(PUSH_SLOPE_RUN, ahead), -PUSH_SLOPE_MAX, PUSH_SLOPE_MAX))
 
 
 def _flick_braking(moved: Callable[[], float]) -> Callable[[], bool]:
