@@ -167,3 +167,18 @@ def test_a_push_slants_past_the_button():
     led = motion.view.led()
     assert _run(env, "push_red_block_left")
     assert motion.view.led() == led  # the cap was not pressed
+
+
+def test_a_long_block_raked_from_the_handle_comes_out_far_enough_for_the_hand():
+    env = DeskEnv(scene="B", obs_mode="state", task="lift_blue_block_table")  # blue: the long block in B
+    travel = env.sim.variant.slider_travel
+    env.reset(seed=0, options={"task": "lift_blue_block_table"})
+    _start(env, "lift_blue_block_table", 12, "blue_block", -0.019, -0.0565, -3.014, slider=travel)
+    view = DeskView(env)
+    motion = make_expert("lift_blue_block_table", env).motion
+    yaw = plans.grasp_yaws(motion, "blue_block")
+    assert not plans.hand_clear(motion, "blue_block", yaw)  # taken across its short side, the hand reaches the handle
+    assert plans._clear_y(motion, "blue_block", yaw) < plans.RAKE_TO_Y  # ... even from the usual rake's end
+    lowest = []
+    assert _run(env, "lift_blue_block_table", watch=lambda: lowest.append(view.block_pos("blue_block")[1]))
+    assert min(lowest) < plans.RAKE_TO_Y - 0.02  # raked out further

@@ -48,6 +48,7 @@ HANDLE_NUDGE_Z = 0.56  # TCP height nudging the handle with a full hand: its bod
 HANDLE_HALF_WIDTH = 0.008  # m: the door handle's bar, half its width along x
 ROTATE_LIFT = 0.06  # m a block is lifted to be turned
 ROTATE_HANDLE_RISE = 0.02  # m more it is lifted there: the hand's body then passes over the handle's top
+ROTATE_MAX_TRAVEL = 0.08  # m a block to be turned may be raked out (the task fails one moved 0.1 m)
 ROTATE_AWAY = 0.07  # m a block taken close in front of the cabinet is carried out from it to be turned
 FINGER_SPAN = 0.048  # m from the grasp point to each open finger
 FINGER_RADIUS = 0.015
@@ -78,6 +79,8 @@ HANDLE_GRIP_OFFSET = 0.006  # m in front of the door handle's centre line to gri
 DRAWER_INNER_FROM_HANDLE = 0.05  # m from the drawer handle's centre back to its front wall's inner face
 DRAWER_GRASP_RISE = 0.008  # m above a drawer block's middle it is grasped: the hand then passes over the drawer's walls
 DRAWER_NARROW = 0.16  # m of open drawer span below which a hand placing into it lies along x
+RAKE_TO_Y = -0.115  # block y a rake off the cabinet front brings a block to
+RAKE_TO_Y_MIN = -0.15  # ... and at most, so that it stays clear of the desk's front edge (-0.18)
 RAKE_TILT = 0.6  # rad the fingers lean toward +y when raking a block forward
 FLICK_FROM = 0.07  # m of push travel after which the steady push turns into a flick
 FLICK_LEAD = 0.02  # m the target leads the TCP in the flick's steady push
@@ -200,13 +203,19 @@ def _drawer_shift(m: Motion, block: str, yaw: float) -> np.ndarray:
     return float(np.clip(t, -room, room)) * c
 
 
+def _clear_y(m: Motion, block: str, yaw: float) -> float:
+    """The y in front of which a top-down grasp of ``block`` at TCP ``yaw`` keeps the hand
+    off the cabinet and the door's handle."""
+    reach = HAND_HALF_LENGTH * abs(np.cos(yaw)) + HAND_HALF_WIDTH * abs(np.sin(yaw))
+    across = HAND_HALF_LENGTH * abs(np.sin(yaw)) + HAND_HALF_WIDTH * abs(np.cos(yaw))
+    x = m.view.block_pos(block)[0]
+    return _cabinet_front(m, x - across, x + across) - reach
+
+
 def hand_clear(m: Motion, block: str, yaw: float) -> bool:
     """Whether a top-down grasp of ``block`` at TCP ``yaw`` keeps the hand off the cabinet
     and the door's handle."""
-    reach = HAND_HALF_LENGTH * abs(np.cos(yaw)) + HAND_HALF_WIDTH * abs(np.sin(yaw))
-    across = HAND_HALF_LENGTH * abs(np.sin(yaw)) + HAND_HALF_WIDTH * abs(np.cos(yaw))
-    p = m.view.block_pos(block)
-    return p[1] + reach < _cabinet_front(m, p[0] - across, p[0] + across)
+    return bool(m.view.block_pos(block)[1] < _clear_y(m, block, yaw))
 
 
 def _cabinet_front(m: Motion, x_lo: float, x_hi: float) -> float:
@@ -251,7 +260,7 @@ def _cabinet_grasp(m: Motion, block: str, turns: tuple[float, ...]) -> tuple[flo
     return None if lean is None else (float(yaw), lean)
 
 
-def rake_forward(m: Motion, block: str, to_y: float = -0.115, floor: float = TABLE_TOP) -> Actions:
+def rake_forward(m: Motion, block: str, to_y: float = RAKE_TO_Y, floor: float = TABLE_TOP) -> Actions:
     """Drag a block toward -y (away from the cabinet, or from under the desk edge in the
     drawer) with the closed fingertips tilted forward, reaching behind it while the hand
     stays in front of it; ``floor`` is the height of the surface it lies on."""
@@ -315,12 +324,13 @@ def nudge_away(m: Motion, other: str, block: str, yaw: float) -> Actions:
 
 
 def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0.0,), tries: int = 3,
-         lean: float = 0.0) -> Generator[np.ndarray, None, bool]:
+         lean: float = 0.0, travel: float = np.inf) -> Generator[np.ndarray, None, bool]:
     """Top-down grasp of ``block`` and a lift of ``lift`` m, retried if the block slipped
     away; a block lying close in front of the cabinet, where a top-down hand would strike it
     or the door's handle, is taken with the fingers leaning toward +y or, too wide for that,
-    raked forward. ``lean`` tilts the fingers toward +y (the hand toward the robot), e.g.
-    under the desk edge. Returns whether it took the block leaning in front of the cabinet."""
+    raked forward (at most ``travel`` m from where the task found it). ``lean`` tilts the
+    fingers toward +y (the hand toward the robot), e.g. under the desk edge. Returns whether
+    it took the block leaning in front of the cabinet."""
     v = m.view
     for _ in range(tries):
         yaw, tilt, leaned = grasp_yaws(m, block, turns), lean, None
@@ -332,7 +342,11 @@ def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0
             if leaned is not None:
                 yaw, tilt = leaned
             elif on_table:
-                yield from rake_forward(m, block)
+                # far enough out that the grasp after it keeps the hand off the handle (a
+                # long block is taken across its short side, the hand reaching 10 cm toward it)
+                out = max(_clear_y(m, block, grasp_yaws(m, block, turns)) - 0.003, RAKE_TO_Y_MIN,
+                          m.start_blocks[block][1] - travel)
+                yield from rake_forward(m, block, to_y=min(RAKE_TO_Y, out))
                 yaw = grasp_yaws(m, block, turns)
         crowding = _in_finger_way(m, block, yaw)
         if crowding is not None and _on_table(v.block_pos(block)):
@@ -662,7 +676,7 @@ def rotate(m: Motion, block: str, sign: int) -> Actions:
     yield from m.lift_clear()
     # turn 6 cm up: the hand, long along its closing axis, sweeps toward the door handle
     v = m.view
-    leaned = yield from pick(m, block, lift=ROTATE_LIFT, turns=(0.0, turn))
+    leaned = yield from pick(m, block, lift=ROTATE_LIFT, turns=(0.0, turn), travel=ROTATE_MAX_TRAVEL)
     low = v.tcp_pos()[2] - ROTATE_LIFT
     if leaned:  # taken leaning in front of the cabinet: out from it, and up over the door's
         # handle (the turning hand's end sweeps 3 cm in front of it)
