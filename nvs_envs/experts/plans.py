@@ -53,6 +53,8 @@ ROTATE_AWAY = 0.07  # m a block taken close in front of the cabinet is carried o
 FINGER_SPAN = 0.048  # m from the grasp point to each open finger
 FINGER_RADIUS = 0.015
 BUTTON_RADIUS = 0.032  # the button's cap: fingers coming down on it would toggle the LED
+PUSH_SHORT = 0.02  # m short of the task's mark at which the cap stops a straight push: only then slant
+# (a block stopped closer turns past the round cap and gets there straight)
 PUSH_SLOPE_RUN = 0.08  # m of x travel, at least, over which a push line sidesteps the button
 PUSH_SLOPE_MAX = 0.6  # dy/dx: the steepest such line (a slanted push slips off a block's corner)
 SLIDE_MAX = 0.12  # m a block is pushed sideways over the drawer at most; further it is carried
@@ -760,8 +762,9 @@ def _button_slope(m: Motion, block: str, sign: int) -> float:
     hx, hy = _half_extent(m, block, 0), _half_extent(m, block, 1)
     clear = BUTTON_RADIUS + hy + 0.008
     ahead = sign * (b[0] - p[0]) - hx - BUTTON_RADIUS  # x travel before it meets the cap
-    if not 0.0 < ahead < PUSH_MIN_DX or abs(p[1] - b[1]) >= clear:
-        return 0.0  # the cap is behind it, beyond the task's mark, or to one side
+    left = PUSH_MIN_DX - sign * (p[0] - m.start_blocks[block][0])  # to the task's mark (a retry has gone some way)
+    if not 0.0 < ahead < left - PUSH_SHORT or abs(p[1] - b[1]) >= clear:
+        return 0.0  # the cap is behind it, (nearly) beyond the task's mark, or to one side
     below = b[1] - clear
     goal = below if p[1] < b[1] and below > TABLE_FRONT_Y + hy + 0.01 else b[1] + clear
     return float(np.clip((goal - p[1]) / max(PUSH_SLOPE_RUN, ahead), -PUSH_SLOPE_MAX, PUSH_SLOPE_MAX))
