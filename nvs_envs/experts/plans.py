@@ -73,8 +73,8 @@ COMPARTMENT_BACK_Y = 0.148  # the hand keeps in front of this y low in a compart
 FIT_MARGIN = 0.005  # m kept between a hand grasping in a compartment and its walls
 FINGER_GAP = 0.037  # m from the middle of the open hand to a finger's inner face, less a little clearance
 PUSH_ROOM = 0.04  # m between a block and a wall that the pushing fingertips need
-REACH_IN_SPEED = 0.4  # a hand moving in over a compartment at SAFE_Z, the arm stretched out: faster, its
-# joints (at their torque limits) lag the target and the hand swings off course
+REACH_IN_SPEED = 0.4  # of full speed, moving in over a compartment at SAFE_Z: faster, the stretched-out
+# arm's joints (at their torque limits) lag the target and the hand swings off course
 REACH_IN_LEASH = 0.02  # m the target may run ahead of the TCP there
 SLANTED_LEANS = (0.2, 0.3, 0.35, 0.4)  # rad toward +y tried for a hand grasping a long block across a compartment
 HANDLE_GRIP_OFFSET = 0.006  # m in front of the door handle's centre line to grip it
@@ -579,7 +579,8 @@ def centre_in_compartment(m: Motion, block: str) -> Actions:
     goal = min(fit_lo + 0.01, mid) if sign > 0 else max(fit_hi - 0.01, mid)
     yield from m.grip(close=True)
     yield from m.move(m.jitter([x, COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01, exact=True)
-    yield from m.move([x, y, SAFE_Z], rot, speed=REACH_IN_SPEED, leash=REACH_IN_LEASH, max_steps=80, tol=0.01, exact=True)
+    yield from m.move([x, y, SAFE_Z], rot, speed=REACH_IN_SPEED, leash=REACH_IN_LEASH, max_steps=80, tol=0.01,
+                      exact=True)
     yield from m.move([x, y, z], rot, speed=m.config.fine_speed, max_steps=60, tol=0.006, exact=True)
     yield from m.push([x + goal - p[0], y, z], rot, max_steps=80, exact=True,
                       until=lambda: sign * (v.block_pos(block)[0] - goal) > -0.003)
@@ -639,7 +640,8 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
         rot, tcp = slanted
         yield from m.grip(close=False)
         yield from m.move(m.jitter([tcp[0], COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01, exact=True)
-        yield from m.move([tcp[0], tcp[1], SAFE_Z], rot, speed=REACH_IN_SPEED, leash=REACH_IN_LEASH, max_steps=80, tol=0.01, exact=True)
+        yield from m.move([tcp[0], tcp[1], SAFE_Z], rot, speed=REACH_IN_SPEED, leash=REACH_IN_LEASH, max_steps=80,
+                          tol=0.01, exact=True)
         yield from m.move(tcp + [0.0, 0.0, 0.03], rot, max_steps=60, tol=0.006, exact=True)
         yield from m.move(tcp, rot, speed=0.5 * m.config.fine_speed, max_steps=40, tol=0.003, exact=True)
         yield from m.grip(close=True)
@@ -680,9 +682,9 @@ def rotate(m: Motion, block: str, sign: int) -> Actions:
     v = m.view
     leaned = yield from pick(m, block, lift=ROTATE_LIFT, turns=(0.0, turn), travel=ROTATE_MAX_TRAVEL)
     low = v.tcp_pos()[2] - ROTATE_LIFT
-    if leaned:  # taken leaning in front of the cabinet: out from it, and up over the door's
+    if leaned:  # taken leaning in front of the cabinet: out from it (ROTATE_AWAY from where
+        # the block began, as the task fails a block moved 0.1 m), and up over the door's
         # handle (the turning hand's end sweeps 3 cm in front of it)
-        # (ROTATE_AWAY from where the block began: the task fails a block moved 0.1 m)
         away = max(0.0, v.block_pos(block)[1] - (m.start_blocks[block][1] - ROTATE_AWAY))
         yield from m.move(v.tcp_pos() + [0.0, -away, ROTATE_HANDLE_RISE], None, speed=m.config.fine_speed,
                           max_steps=40, tol=0.01)
