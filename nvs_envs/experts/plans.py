@@ -139,7 +139,7 @@ def grasp_yaws(m: Motion, block: str, turns: tuple[float, ...] = (0.0,)) -> floa
         out = _wrist_overrun(m, yaw, turns)
         # hand long along y (closing axis along y, |cos yaw| near 1) reaches into the cabinet
         cost = abs(yaw - yaw_now) + 100.0 * out + (5.0 if not hand_clear(m, block, yaw) else 0.0)
-        cost += abs(slant) + (5.0 if in_drawer and not _drawer_clear(m, block, closing) else 0.0)
+        cost += abs(slant) + (5.0 if in_drawer and not _drawer_clear(m, block, yaw) else 0.0)
         lean, outward = reach_lean(here)
         cost += 3.0 * lean * abs(closing @ outward)  # a leaning hand grips best across the lean
         cost += sum(3.0 * abs(closing @ d) / np.linalg.norm(d) for d in neighbours)  # fingers hit neighbours
@@ -166,11 +166,13 @@ def _width_along(m: Motion, block: str, direction: np.ndarray) -> float:
     return float(2 * (hx * abs(direction @ u) + hy * abs(direction[0] * u[1] - direction[1] * u[0])))
 
 
-def _drawer_clear(m: Motion, block: str, closing: np.ndarray) -> bool:
-    """Whether a top-down grasp of a drawer block closing along ``closing`` keeps the open
-    fingers off the drawer's front wall and the hand's far end short of the desk edge."""
+def _drawer_clear(m: Motion, block: str, yaw: float) -> bool:
+    """Whether a top-down grasp of a drawer block at TCP ``yaw`` (moved off the walls as
+    :func:`_drawer_shift` says) keeps the open fingers off the drawer's front wall and the
+    hand's far end short of the desk edge."""
     v = m.view
-    p = v.block_pos(block)[:2]
+    closing = _closing(yaw)
+    p = v.block_pos(block)[:2] + _drawer_shift(m, block, yaw)
     front = v.geom_pos("drawer_handle")[1] + DRAWER_INNER_FROM_HANDLE
     fingers_y = [p[1] + side * FINGER_SPAN * closing[1] for side in (-1, 1)]
     reach = HAND_HALF_LENGTH * abs(closing[1]) + HAND_HALF_WIDTH * abs(closing[0])
