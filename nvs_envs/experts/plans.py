@@ -288,6 +288,11 @@ def _half_extent(m: Motion, block: str, axis: int) -> float:
     return float(hx * c + hy * s) if axis == 0 else float(hx * s + hy * c)
 
 
+def _footprint_radius(m: Motion, block: str) -> float:
+    """The radius of the circle around a block's footprint, whatever its yaw."""
+    return float(np.hypot(*m.view.block_half_size(block)[:2]))
+
+
 def _in_finger_way(m: Motion, block: str, yaw: float) -> str | None:
     """A table block that the open fingers would land on when grasping ``block`` at ``yaw``."""
     v = m.view
@@ -297,7 +302,7 @@ def _in_finger_way(m: Motion, block: str, yaw: float) -> str | None:
         if other == block or not _on_table(v.block_pos(other)):
             continue
         o = v.block_pos(other)[:2]
-        r = float(np.hypot(*v.block_half_size(other)[:2]))
+        r = _footprint_radius(m, other)
         if any(np.linalg.norm(g + side * FINGER_SPAN * closing - o) < r + FINGER_RADIUS for side in (-1, 1)):
             return other
     return None
@@ -310,7 +315,7 @@ def nudge_away(m: Motion, other: str, block: str, yaw: float) -> Actions:
     v = m.view
     d = np.array([np.cos(yaw), np.sin(yaw)])  # across the closing axis
     o = v.block_pos(other)
-    r = float(np.hypot(*v.block_half_size(other)[:2]))
+    r = _footprint_radius(m, other)
     side = float((o[:2] - v.block_pos(block)[:2]) @ d)
     y_mid = (v.variant.table[2] + v.variant.table[3]) / 2
     if side < -0.01 or (abs(side) <= 0.01 and (o[1] + 0.05 * d[1] - y_mid) ** 2 > (o[1] - 0.05 * d[1] - y_mid) ** 2):
@@ -521,7 +526,7 @@ def _front_blocked(m: Motion, block: str, x: float) -> bool:
         o = v.block_pos(other)
         if other == block or not _on_table(o) or o[1] > SHELF_FRONT_Y:
             continue
-        r = float(np.hypot(*v.block_half_size(other)[:2])) + FINGER_RADIUS
+        r = _footprint_radius(m, other) + FINGER_RADIUS
         if o[1] + r > COMPARTMENT_FRONT_Y and any(abs(o[0] - (x + side * FINGER_SPAN)) < r for side in (-1, 1)):
             return True
     return False
@@ -532,6 +537,13 @@ def _straddled(m: Motion, block: str) -> bool:
     straddle the block."""
     gap = abs(_compartment_grasp_x(m, block) - m.view.block_pos(block)[0])
     return gap < max(0.003, FINGER_GAP - _half_extent(m, block, 0))
+
+
+def _reach_in(m: Motion, x: float, y: float, rot: np.ndarray, exact: bool = False) -> Actions:
+    """Move in over a compartment to (x, y) at SAFE_Z, slowly and on a leash: the arm is
+    stretched out there (see REACH_IN_SPEED)."""
+    yield from m.move([x, y, SAFE_Z], rot, speed=REACH_IN_SPEED, leash=REACH_IN_LEASH, max_steps=80, tol=0.01,
+                      exact=exact)
 
 
 def centre_in_compartment(m: Motion, block: str) -> Actions:
@@ -581,8 +593,7 @@ def centre_in_compartment(m: Motion, block: str) -> Actions:
     goal = min(fit_lo + 0.01, mid) if sign > 0 else max(fit_hi - 0.01, mid)
     yield from m.grip(close=True)
     yield from m.move(m.jitter([x, COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01, exact=True)
-    yield from m.move([x, y, SAFE_Z], rot, speed=REACH_IN_SPEED, leash=REACH_IN_LEASH, max_steps=80, tol=0.01,
-                      exact=True)
+    yield from _reach_in(m, x, y, rot, exact=True)
     yield from m.move([x, y, z], rot, speed=m.config.fine_speed, max_steps=60, tol=0.006, exact=True)
     yield from m.push([x + goal - p[0], y, z], rot, max_steps=80, exact=True,
                       until=lambda: sign * (v.block_pos(block)[0] - goal) > -0.003)
@@ -642,8 +653,7 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
         rot, tcp = slanted
         yield from m.grip(close=False)
         yield from m.move(m.jitter([tcp[0], COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01, exact=True)
-        yield from m.move([tcp[0], tcp[1], SAFE_Z], rot, speed=REACH_IN_SPEED, leash=REACH_IN_LEASH, max_steps=80,
-                          tol=0.01, exact=True)
+        yield from _reach_in(m, tcp[0], tcp[1], rot, exact=True)
         yield from m.move(tcp + [0.0, 0.0, 0.03], rot, max_steps=60, tol=0.006, exact=True)
         yield from m.move(tcp, rot, speed=0.5 * m.config.fine_speed, max_steps=40, tol=0.003, exact=True)
         yield from m.grip(close=True)
@@ -657,7 +667,7 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
     x = _compartment_grasp_x(m, block)
     yield from m.move(m.jitter([x, COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01)
     if _front_blocked(m, block, x):  # a table block in front: down into the compartment from above
-        yield from m.move([x, p[1], SAFE_Z], rot, speed=REACH_IN_SPEED, leash=REACH_IN_LEASH, max_steps=80, tol=0.01)
+        yield from _reach_in(m, x, p[1], rot)
         p = v.block_pos(block)
         yield from m.move([x, p[1], z + 0.03], rot, max_steps=60, tol=0.008)
     else:  # down in front of it and in at grasp height, the open fingers passing beside it
