@@ -182,3 +182,15 @@ def test_a_long_block_raked_from_the_handle_comes_out_far_enough_for_the_hand():
     lowest = []
     assert _run(env, "lift_blue_block_table", watch=lambda: lowest.append(view.block_pos("blue_block")[1]))
     assert min(lowest) < plans.RAKE_TO_Y - 0.02  # raked out further
+
+
+def test_a_long_drawer_block_against_the_front_wall_is_taken_along_its_length():
+    env = DeskEnv(scene="C", obs_mode="state", task="lift_red_block_drawer")  # red: the long block in C
+    env.reset(seed=0, options={"task": "lift_red_block_drawer"})
+    front = DeskView(env).geom_pos("drawer_handle")[1] + plans.DRAWER_INNER_FROM_HANDLE
+    # lying along x, 8 mm off the front wall: no finger fits between them
+    _start(env, "lift_red_block_drawer", 0, "red_block", env.sim.variant.drawer_x, front + 0.028, 0.05, drawer=0.22)
+    motion = make_expert("lift_red_block_drawer", env).motion
+    closing = plans._closing(plans.grasp_yaws(motion, "red_block"))
+    assert abs(closing[0]) > 0.95  # along the block's length (x), not across it
+    assert _run(env, "lift_red_block_drawer")

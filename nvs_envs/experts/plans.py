@@ -64,6 +64,8 @@ DRAWER_REACH_Y = -0.26  # drawer blocks behind this y are close under the desk e
 DRAWER_LEAN = 0.45
 DRAWER_SLANTS = (0.0, -0.2, 0.2, -0.35, 0.35)  # rad off a block's sides a drawer grasp may close
 GRASP_MAX_WIDTH = 0.072  # m of block the open fingers (8.2 cm apart) close across
+LONG_GRASP_MAX = 0.081  # m of block length the open fingers straddle with no room to spare
+LONG_GRASP_COST = 4.0  # cost of such a grasp: below that of fingers landing on the drawer's walls
 DRAWER_CLEAR_Y = -0.30  # drawer blocks in front of this y leave a hand closing along y clear of the desk edge
 HAND_FIT = 0.225  # m of compartment width a hand closing along x needs
 HAND_BOX = (np.array([-0.032, -0.104, -0.166]), np.array([0.032, 0.104, -0.074]))  # hand body, TCP frame
@@ -130,9 +132,15 @@ def grasp_yaws(m: Motion, block: str, turns: tuple[float, ...] = (0.0,)) -> floa
     # in the drawer, whose open span is shorter than the hand, the fingers may also close
     # across the block at a slant, which the grasp then squares up
     in_drawer = _in_drawer(here)
+    candidates = [(heading + k * step + slant, slant) for k, slant in
+                  product(range(-6, 7), DRAWER_SLANTS if in_drawer else (0.0,))]
+    # a long drawer block the short-side grasp cannot reach (e.g. lying against the front
+    # wall) may be taken along its length, which the open fingers only just straddle
+    along = in_drawer and not fits_long and 2 * v.block_half_size(block)[0] <= LONG_GRASP_MAX
+    if along:
+        candidates += [(heading + np.pi / 2 + k * np.pi, 0.0) for k in range(-3, 4)]
     best, best_cost = None, np.inf
-    for k, slant in product(range(-6, 7), DRAWER_SLANTS if in_drawer else (0.0,)):
-        yaw = heading + k * step + slant
+    for yaw, slant in candidates:
         closing = _closing(yaw)
         if slant and _width_along(m, block, closing) > GRASP_MAX_WIDTH:
             continue
@@ -143,6 +151,8 @@ def grasp_yaws(m: Motion, block: str, turns: tuple[float, ...] = (0.0,)) -> floa
         lean, outward = reach_lean(here)
         cost += 3.0 * lean * abs(closing @ outward)  # a leaning hand grips best across the lean
         cost += sum(3.0 * abs(closing @ d) / np.linalg.norm(d) for d in neighbours)  # fingers hit neighbours
+        if along and _width_along(m, block, closing) > GRASP_MAX_WIDTH:
+            cost += LONG_GRASP_COST
         if cost < best_cost:
             best, best_cost = yaw, cost
     return float(best)
