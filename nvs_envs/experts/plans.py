@@ -52,6 +52,7 @@ ROTATE_MAX_TRAVEL = 0.08  # m a block to be turned may be raked out (the task fa
 ROTATE_AWAY = 0.07  # m a block taken close in front of the cabinet is carried out from it to be turned
 FINGER_SPAN = 0.048  # m from the grasp point to each open finger
 FINGER_RADIUS = 0.015
+FINGER_HALF_THICKNESS = 0.011  # m: an open finger, half its extent along the closing axis
 BUTTON_RADIUS = 0.032  # the button's cap: fingers coming down on it would toggle the LED
 PUSH_SHORT = 0.02  # m short of the task's mark at which the cap stops a straight push: only then slant
 # (a block stopped closer turns past the round cap and gets there straight)
@@ -176,6 +177,12 @@ def _width_along(m: Motion, block: str, direction: np.ndarray) -> float:
     return float(2 * (hx * abs(direction @ u) + hy * abs(direction[0] * u[1] - direction[1] * u[0])))
 
 
+def _finger_reach(closing: np.ndarray, axis: int) -> float:
+    """How far (at least FINGER_RADIUS) an open finger of a hand closing along ``closing``
+    reaches from its middle along world ``axis`` (0 x, 1 y): wide across the closing axis."""
+    return max(FINGER_RADIUS, FINGER_HALF_THICKNESS * abs(closing[axis]) + FINGER_HALF_WIDTH * abs(closing[1 - axis]))
+
+
 def _drawer_clear(m: Motion, block: str, yaw: float) -> bool:
     """Whether a top-down grasp of a drawer block at TCP ``yaw`` (moved off the walls as
     :func:`_drawer_shift` says) keeps the open fingers off the drawer's front wall and the
@@ -186,7 +193,7 @@ def _drawer_clear(m: Motion, block: str, yaw: float) -> bool:
     front = v.geom_pos("drawer_handle")[1] + DRAWER_INNER_FROM_HANDLE
     fingers_y = [p[1] + side * FINGER_SPAN * closing[1] for side in (-1, 1)]
     reach = HAND_HALF_LENGTH * abs(closing[1]) + HAND_HALF_WIDTH * abs(closing[0])
-    return min(fingers_y) > front + FINGER_RADIUS + 0.004 and p[1] + reach < TABLE_FRONT_Y - 0.003
+    return min(fingers_y) > front + _finger_reach(closing, 1) + 0.004 and p[1] + reach < TABLE_FRONT_Y - 0.003
 
 
 def _drawer_shift(m: Motion, block: str, yaw: float) -> np.ndarray:
@@ -198,7 +205,7 @@ def _drawer_shift(m: Motion, block: str, yaw: float) -> np.ndarray:
     p = v.block_pos(block)[:2]
     c = _closing(yaw)
     room = max(0.0, FINGER_GAP - _width_along(m, block, c) / 2)
-    front = v.geom_pos("drawer_handle")[1] + DRAWER_INNER_FROM_HANDLE + FINGER_RADIUS + 0.004
+    front = v.geom_pos("drawer_handle")[1] + DRAWER_INNER_FROM_HANDLE + _finger_reach(c, 1) + 0.004
     left = v.geom_box("drawer_side_l")[1][0] + FINGER_RADIUS + 0.003
     right = v.geom_box("drawer_side_r")[0][0] - FINGER_RADIUS - 0.003
     lo, hi = -room, room  # the shift t along c: each finger at p + (t +- FINGER_SPAN) c
