@@ -61,6 +61,7 @@ PUSH_SLOPE_MAX = 0.6  # dy/dx: the steepest such line (a slanted push slips off 
 SLIDE_MAX = 0.12  # m a block is pushed sideways over the drawer at most; further it is carried
 COMPARTMENT_LEAN_FROM = 0.2  # rad of reach lean beyond which compartments are reached leaning back
 COMPARTMENT_TILT = 0.5  # rad the fingers lean toward +y inside a compartment
+GRASP_LEANS = (0.0, 0.2, 0.3, 0.4, 0.5)  # rad toward +y tried, least first, for a grasp deep in a compartment
 DRAWER_REACH_Y = -0.26  # drawer blocks behind this y are close under the desk edge
 DRAWER_LEAN = 0.45
 DRAWER_SLANTS = (0.0, -0.2, 0.2, -0.35, 0.35)  # rad off a block's sides a drawer grasp may close
@@ -501,6 +502,32 @@ def compartment_hand(yaw: float, pos: np.ndarray) -> np.ndarray:
     return tilted_down(yaw, COMPARTMENT_TILT) if lean > COMPARTMENT_LEAN_FROM else top_down(yaw)
 
 
+def _compartment_grasp_hand(m: Motion, yaw: float, tcp: np.ndarray) -> np.ndarray:
+    """:func:`compartment_hand` for a grasp at ``tcp``, leaning toward +y as little as keeps
+    the hand and the wrist, there and risen 4 cm, off the back wall, the top plate and the
+    LED above it (a level hand deep in a compartment strikes the top plate with its wrist)."""
+    rot = compartment_hand(yaw, tcp)
+    if rot[2, 2] > -0.99:
+        return rot  # leaning already (far out)
+    for lean in GRASP_LEANS:
+        rot = tilted_down(yaw, lean) if lean else top_down(yaw)
+        if all(_off_cabinet(m, rot, tcp + [0.0, 0.0, rise]) for rise in (0.0, 0.04)):
+            return rot
+    return tilted_down(yaw, COMPARTMENT_TILT)
+
+
+def _off_cabinet(m: Motion, rot: np.ndarray, tcp: np.ndarray) -> bool:
+    """Whether the hand and wrist at ``tcp`` turned ``rot`` keep in front of the compartment's
+    back wall and top plate where low, and off the LED standing on the top plate."""
+    pts = tcp + _hand_corners(rot)
+    low = pts[:, 2] < CABINET_TOP[1] + 0.01
+    if low.any() and pts[low, 1].max() >= COMPARTMENT_BACK_Y:
+        return False
+    lo, hi = m.view.geom_box("led")
+    near = (pts[:, 0] > lo[0] - 0.01) & (pts[:, 0] < hi[0] + 0.01) & (pts[:, 2] < hi[2] + 0.01)
+    return not (near & (pts[:, 1] > lo[1] - 0.005)).any()
+
+
 def _hand_corners(rot: np.ndarray) -> np.ndarray:
     """World offsets from the TCP of the corners of the hand body and the wrist above it."""
     corners = [[x, y, z] for lo, hi in (HAND_BOX, WRIST_BOX)
@@ -678,10 +705,10 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
                           exact=True)
         return
     p = v.block_pos(block)
-    rot = compartment_hand(yaw, p)
     z = p[2] + 0.004
-    yield from m.grip(close=False)
     x = _compartment_grasp_x(m, block)
+    rot = _compartment_grasp_hand(m, yaw, np.array([x, p[1], z]))
+    yield from m.grip(close=False)
     yield from m.move(m.jitter([x, COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01)
     if _front_blocked(m, block, x):  # a table block in front: down into the compartment from above
         yield from _reach_in(m, x, p[1], rot)

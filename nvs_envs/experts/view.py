@@ -27,7 +27,7 @@ class DeskView:
         m = sim.model
         self._geom = {name: m.geom(name).id for name in
                       ("drawer_handle", "slider_handle", "button_cap", "switch_lever", "slider_door",
-                       "drawer_side_l", "drawer_side_r")}
+                       "drawer_side_l", "drawer_side_r", "led")}
         self.pos_step = sim.controller.config.pos_step
         self.rot_step = sim.controller.config.rot_step
 
@@ -77,7 +77,7 @@ class DeskView:
         return self.sim.data.geom_xpos[self._geom[name]].copy()
 
     def geom_box(self, name: str) -> tuple[np.ndarray, np.ndarray]:
-        """World corners (low, high) of one of those geoms that is an axis-aligned box (the drawer's walls)."""
+        """World corners (low, high) of one of those geoms that is an axis-aligned box (the drawer's walls, the LED)."""
         g = self._geom[name]
         half = self.sim.model.geom_size[g]
         return self.sim.data.geom_xpos[g] - half, self.sim.data.geom_xpos[g] + half
