@@ -677,7 +677,7 @@ def _slanted_compartment_grasp(m: Motion, block: str) -> tuple[np.ndarray, np.nd
         tcp = np.array([p[0], p[1], z]) + shift * toward_robot
         off = _hand_corners(rot)
         low = off[:, 2] + z < CABINET_TOP[1] + 0.01
-        if (tcp[1] + off[low, 1]).max() < COMPARTMENT_BACK_Y and lo + 0.003 < tcp[0] + off[low, 0].min() \
+        if _off_cabinet(m, rot, tcp) and lo + 0.003 < tcp[0] + off[low, 0].min() \
                 and tcp[0] + off[low, 0].max() < hi - 0.003:
             return rot, tcp
     return None
