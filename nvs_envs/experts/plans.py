@@ -80,6 +80,7 @@ PUSH_ROOM = 0.04  # m between a block and a wall that the pushing fingertips nee
 REACH_IN_SPEED = 0.4  # of full speed, moving in over a compartment at SAFE_Z: faster, the stretched-out
 # arm's joints (at their torque limits) lag the target and the hand swings off course
 REACH_IN_LEASH = 0.02  # m the target may run ahead of the TCP there
+SLANT_PINCH_OVERLAP = 0.008  # m of a block's half-width along x a slanted pinch keeps between its fingers
 SLANTED_LEANS = (0.2, 0.3, 0.35, 0.4)  # rad toward +y tried for a hand grasping a long block across a compartment
 HANDLE_GRIP_OFFSET = 0.006  # m in front of the door handle's centre line to grip it
 DRAWER_INNER_FROM_HANDLE = 0.05  # m from the drawer handle's centre back to its front wall's inner face
@@ -668,18 +669,27 @@ def _slanted_compartment_grasp(m: Motion, block: str) -> tuple[np.ndarray, np.nd
     yaw = min(sides, key=lambda y: (_wrist_overrun(m, y) > 0, round(abs(_closing(y)[0]), 2), abs(y - yaw_now)))
     closing = np.append(_closing(yaw), 0.0)
     toward_robot = -closing if closing[1] > 0 else closing
+    # where the closing fingers meet the block: they close along the tilted axis, so the
+    # upper one comes down as they close, and meets the block's far face nearer the middle
+    meet = _width_along(m, block, closing[:2]) / 2 + FINGER_SPAN - FINGER_GAP
     for lean, shift in product(SLANTED_LEANS, (0.0, 0.008, 0.015)):
         rot = lean_out(tilted_down(yaw, lean), p)  # as the motion will steer it, far out leaning on
         tips = np.array([rot @ [0.0, side * FINGER_SPAN, 0.006] for side in (-1, 1)])  # open fingertips
         z = SHELF_TOP + 0.003 - tips[:, 2].min()  # the lower fingertip just above the floor
-        if z + tips[:, 2].max() > p[2] + half_z - 0.004:
-            continue  # the upper fingertip would pass over the block
+        upper = max(float((rot @ [0.0, side * meet, 0.006])[2]) for side in (-1, 1))
+        if z + upper > p[2] + half_z - 0.004:
+            continue  # the upper fingertip would close over the block
         tcp = np.array([p[0], p[1], z]) + shift * toward_robot
         off = _hand_corners(rot)
         low = off[:, 2] + z < CABINET_TOP[1] + 0.01
-        if _off_cabinet(m, rot, tcp) and lo + 0.003 < tcp[0] + off[low, 0].min() \
-                and tcp[0] + off[low, 0].max() < hi - 0.003:
-            return rot, tcp
+        # off the block's middle along x, toward the compartment's, as far as the walls ask
+        # and the fingers (3.4 cm wide) still pinch it
+        x_lo, x_hi = lo + 0.003 - off[low, 0].min(), hi - 0.003 - off[low, 0].max()
+        x = float(np.clip(tcp[0], x_lo, x_hi))
+        if x_lo <= x_hi and abs(x - tcp[0]) <= max(0.0, _half_extent(m, block, 0) - SLANT_PINCH_OVERLAP):
+            tcp[0] = x
+            if _off_cabinet(m, rot, tcp):
+                return rot, tcp
     return None
 
 
