@@ -194,3 +194,15 @@ def test_a_long_drawer_block_against_the_front_wall_is_taken_along_its_length():
     closing = plans._closing(plans.grasp_yaws(motion, "red_block"))
     assert abs(closing[0]) > 0.95  # along the block's length (x), not across it
     assert _run(env, "lift_red_block_drawer")
+
+
+def test_a_block_raked_to_be_turned_is_not_pulled_over():
+    env = DeskEnv(scene="D", obs_mode="state", task="rotate_pink_block_left")  # pink: the long block in D
+    # lying nearly along x close in front of the door: raked out, the fingertip rode up its
+    # back edge and rolled it a quarter turn about its length
+    _start(env, "rotate_pink_block_left", 16, "pink_block", 0.245, -0.074, np.deg2rad(160.0), slider=0.28)
+    view = DeskView(env)
+    ups = []  # how near the vertical the block's most upright axis stays
+    assert _run(env, "rotate_pink_block_left", seed=16,
+                watch=lambda: ups.append(np.abs(view.block_mat("pink_block")[2]).max()))
+    assert min(ups) > np.cos(0.5)

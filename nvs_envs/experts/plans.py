@@ -89,6 +89,9 @@ DRAWER_NARROW = 0.16  # m of open drawer span below which a hand placing into it
 RAKE_TO_Y = -0.115  # block y a rake off the cabinet front brings a block to
 RAKE_TO_Y_MIN = -0.15  # ... and at most, so that it stays clear of the desk's front edge (-0.18)
 RAKE_TILT = 0.6  # rad the fingers lean toward +y when raking a block forward
+RAKE_Z = 0.022  # m above the floor the raking TCP pulls at
+RAKE_TIP = 0.12  # rad of tilt at which a raked block is being pulled over
+RAKE_STEEP_TILT = 0.8  # rad the fingers lean once a block began to tip: they then press its back edge down as much as they pull
 FLICK_FROM = 0.07  # m of push travel after which the steady push turns into a flick
 FLICK_LEAD = 0.02  # m the target leads the TCP in the flick's steady push
 FLICK_SLIDE = 0.8 * 0.051  # m a block slides on alone per (m/s)^2 of speed: 0.8 v^2 / (2 mu g), mu 0.8
@@ -283,20 +286,44 @@ def _cabinet_grasp(m: Motion, block: str, turns: tuple[float, ...]) -> tuple[flo
     return None if lean is None else (float(yaw), lean)
 
 
-def rake_forward(m: Motion, block: str, to_y: float = RAKE_TO_Y, floor: float = TABLE_TOP) -> Actions:
+def rake_forward(m: Motion, block: str, to_y: float = RAKE_TO_Y, floor: float = TABLE_TOP,
+                 upright: bool = False) -> Actions:
     """Drag a block toward -y (away from the cabinet, or from under the desk edge in the
     drawer) with the closed fingertips tilted forward, reaching behind it while the hand
-    stays in front of it; ``floor`` is the height of the surface it lies on."""
+    stays in front of it; ``floor`` is the height of the surface it lies on. ``upright``
+    (a block to be turned, which the task fails tipped over): a block that begins to tip is
+    let fall back and pulled on with the fingers steeper, pressing its back edge down."""
     v = m.view
     yield from m.grip(close=True)
     rot = tilted_down(np.pi / 2, RAKE_TILT)
     p = v.block_pos(block)
     behind = p[1] + _half_extent(m, block, 1) + 0.028  # the leaning finger clears the top edge
     yield from m.move(m.jitter([p[0], behind - 0.03, floor + SAFE_Z - 0.04 - TABLE_TOP]), rot, max_steps=100, tol=0.01)
-    yield from m.move([p[0], behind, floor + 0.022], rot, speed=m.config.fine_speed, max_steps=60)
-    yield from m.push([p[0], to_y - 0.06, floor + 0.022], rot, max_steps=80,
-                      until=lambda: v.block_pos(block)[1] < to_y)
+    yield from m.move([p[0], behind, floor + RAKE_Z], rot, speed=m.config.fine_speed, max_steps=60)
+
+    def tipping() -> bool:
+        return _tilt(m, block) > RAKE_TIP
+
+    yield from m.push([p[0], to_y - 0.06, floor + RAKE_Z], rot, max_steps=80,
+                      until=lambda: v.block_pos(block)[1] < to_y or (upright and tipping()))
+    if upright and tipping():  # the fingertip rode up the block's back and pulls it over: let it fall
+        # back, and pull on lower down
+        yield from m.move(v.tcp_pos() + [0.0, 0.01, 0.0], rot, max_steps=10, tol=0.004)
+        yield from m.hold(6)
+        q = v.block_pos(block)
+        back = q[1] + _half_extent(m, block, 1) + 0.028
+        steep = tilted_down(np.pi / 2, RAKE_STEEP_TILT)
+        yield from m.move([q[0], back, floor + RAKE_Z + 0.03], steep, max_steps=40, tol=0.006)
+        yield from m.move([q[0], back, floor + RAKE_Z], steep, speed=m.config.fine_speed, max_steps=40)
+        yield from m.push([q[0], to_y - 0.06, floor + RAKE_Z], steep, max_steps=80,
+                          until=lambda: v.block_pos(block)[1] < to_y)
     yield from m.move(v.tcp_pos() + [0.0, -0.02, 0.1], rot, max_steps=30, tol=0.015)
+
+
+def _tilt(m: Motion, block: str) -> float:
+    """How far (rad) the block's up axis leans from the vertical (a face down: 0)."""
+    r = m.view.block_mat(block)
+    return float(np.arccos(np.clip(np.abs(r[2]).max(), 0.0, 1.0)))
 
 
 def _half_extent(m: Motion, block: str, axis: int) -> float:
@@ -352,13 +379,14 @@ def nudge_away(m: Motion, other: str, block: str, yaw: float) -> Actions:
 
 
 def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0.0,), tries: int = 3,
-         lean: float = 0.0, travel: float = np.inf) -> Generator[np.ndarray, None, bool]:
+         lean: float = 0.0, travel: float = np.inf, upright: bool = False) -> Generator[np.ndarray, None, bool]:
     """Top-down grasp of ``block`` and a lift of ``lift`` m, retried if the block slipped
     away; a block lying close in front of the cabinet, where a top-down hand would strike it
     or the door's handle, is taken with the fingers leaning toward +y or, too wide for that,
-    raked forward (at most ``travel`` m from where the task found it). ``lean`` tilts the
-    fingers toward +y (the hand toward the robot), e.g. under the desk edge. Returns whether
-    it took the block leaning in front of the cabinet."""
+    raked forward (at most ``travel`` m from where the task found it; ``upright``: kept
+    from tipping, see :func:`rake_forward`). ``lean`` tilts the fingers toward +y (the hand
+    toward the robot), e.g. under the desk edge. Returns whether it took the block leaning
+    in front of the cabinet."""
     v = m.view
     for _ in range(tries):
         yaw, tilt, leaned = grasp_yaws(m, block, turns), lean, None
@@ -374,7 +402,7 @@ def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0
                 # long block is taken across its short side, the hand reaching 10 cm toward it)
                 out = max(_clear_y(m, block, grasp_yaws(m, block, turns)) - 0.003, RAKE_TO_Y_MIN,
                           m.start_blocks[block][1] - travel)
-                yield from rake_forward(m, block, to_y=min(RAKE_TO_Y, out))
+                yield from rake_forward(m, block, to_y=min(RAKE_TO_Y, out), upright=upright)
                 yaw = grasp_yaws(m, block, turns)
         crowding = _in_finger_way(m, block, yaw)
         if crowding is not None and _on_table(v.block_pos(block)):
@@ -746,7 +774,7 @@ def rotate(m: Motion, block: str, sign: int) -> Actions:
     yield from m.lift_clear()
     # turn 6 cm up: the hand, long along its closing axis, sweeps toward the door handle
     v = m.view
-    leaned = yield from pick(m, block, lift=ROTATE_LIFT, turns=(0.0, turn), travel=ROTATE_MAX_TRAVEL)
+    leaned = yield from pick(m, block, lift=ROTATE_LIFT, turns=(0.0, turn), travel=ROTATE_MAX_TRAVEL, upright=True)
     low = v.tcp_pos()[2] - ROTATE_LIFT
     if leaned:  # taken leaning in front of the cabinet: out from it (ROTATE_AWAY from where
         # the block began, as the task fails a block moved 0.1 m), and up over the door's
