@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from nvs_envs.rotations import euler_to_quat, mat_to_euler
+from nvs_envs.rotations import euler_to_mat, euler_to_quat, mat_to_euler
 from nvs_envs.scene.robot import RobotSpec
 
 
@@ -90,17 +90,33 @@ class EndEffectorController:
 
     def solve(self) -> np.ndarray:
         """Joint targets for the current target pose, warm-started from the last solution."""
+        self.q_des = self._iterate(self.q_des.copy(), self.target_pos, euler_to_quat(self.target_euler),
+                                   self.config.ik_iterations)
+        return self.q_des
+
+    def pose_error(self, pos: np.ndarray, euler: np.ndarray, iterations: int = 100) -> tuple[float, float]:
+        """How near (m, rad) the arm's joints, within their limits, bring the TCP to the pose
+        ``pos``, ``euler`` (IK from the current joint targets, on scratch data): a planner's
+        check that a pose is within reach. Leaves the target and the joint targets as they are."""
+        q = self._iterate(self.q_des.copy(), np.asarray(pos, float), euler_to_quat(np.asarray(euler, float)),
+                          iterations)
+        got, mat = self.fk(q)
+        want = euler_to_mat(np.asarray(euler, float))
+        angle = float(np.arccos(np.clip((np.trace(want.T @ mat) - 1.0) / 2.0, -1.0, 1.0)))
+        return float(np.linalg.norm(got - pos)), angle
+
+    def _iterate(self, q: np.ndarray, target_pos: np.ndarray, target_quat: np.ndarray, iterations: int) -> np.ndarray:
+        """Damped least-squares IK steps from joints ``q`` toward the target pose (with a pull
+        toward the rest posture in the null space), each step clipped, joints kept in range."""
         cfg = self.config
         m, d = self.model, self._ik
-        q = self.q_des.copy()
-        target_quat = euler_to_quat(self.target_euler)
         cur_quat, rot_err, err, jac = self._cur_quat, self._rot_err, self._err, self._jac
         site_xpos, site_xmat = d.site_xpos[self.site_id], d.site_xmat[self.site_id]
-        for _ in range(cfg.ik_iterations):
+        for _ in range(iterations):
             d.qpos[self.qpos_adr] = q
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
-            np.subtract(self.target_pos, site_xpos, out=err[:3])
+            np.subtract(target_pos, site_xpos, out=err[:3])
             mujoco.mju_mat2Quat(cur_quat, site_xmat)
             mujoco.mju_subQuat(rot_err, target_quat, cur_quat)  # in the current TCP frame
             np.matmul(site_xmat.reshape(3, 3), rot_err, out=err[3:])
@@ -116,5 +132,4 @@ class EndEffectorController:
             np.maximum(dq, -cfg.max_joint_step, out=dq)
             q = np.minimum(q + dq, self.upper)
             np.maximum(q, self.lower, out=q)
-        self.q_des = q
         return q

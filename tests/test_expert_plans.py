@@ -113,7 +113,7 @@ def test_a_block_by_the_door_edge_with_no_room_to_push_is_taken_with_a_slanted_p
     _start(env, "lift_blue_block_slider", 0, "blue_block", edge - 0.053, 0.065, 0.3, slider=0.0)
     motion = make_expert("lift_blue_block_slider", env).motion
     assert not plans._straddled(motion, "blue_block")  # a hand closing along x does not fit around it
-    rot, _ = plans._slanted_compartment_grasp(motion, "blue_block")
+    rot, _, _ = plans._slanted_compartment_grasp(motion, "blue_block")
     assert abs(rot[1, 1]) > 0.9  # the fingers close along y (the TCP's y axis)
     assert _run(env, "lift_blue_block_slider")
 

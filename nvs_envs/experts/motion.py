@@ -148,10 +148,11 @@ class Motion:
         return action
 
     # ----------------------------------------------------------- primitives
-    def _resolve(self, rot: np.ndarray | None, pos: np.ndarray, exact: bool) -> np.ndarray | None:
-        """The hand rotation to steer to: leaned out for reach and, unless ``exact``, the
-        nearer of ``rot`` and its half turn about the approach axis (the two fingers are
-        alike), so the wrist never winds up toward its limits over a chain of tasks."""
+    def _resolve(self, rot: np.ndarray | None, pos: np.ndarray, exact: bool, reach: bool = True) -> np.ndarray | None:
+        """The hand rotation to steer to: leaned out for reach (unless not ``reach``: a pose
+        checked to be within reach as it is) and, unless ``exact``, the nearer of ``rot`` and
+        its half turn about the approach axis (the two fingers are alike), so the wrist never
+        winds up toward its limits over a chain of tasks."""
         if rot is None:
             return None
         if not exact:
@@ -159,7 +160,7 @@ class Motion:
             now = self.view.target_mat()
             if self._turn_cost(now, flipped) < self._turn_cost(now, rot):
                 rot = flipped
-        return lean_out(rot, pos)
+        return lean_out(rot, pos) if reach else rot
 
     def _turn_cost(self, now: np.ndarray, rot: np.ndarray) -> float:
         """The turn from ``now`` to ``rot`` plus how far it would leave the wrist from rest
@@ -171,15 +172,17 @@ class Motion:
 
     def move(self, pos: np.ndarray, rot: np.ndarray | None = None, *, speed: float | None = None,
              tol: float = 0.006, rot_tol: float = 0.06, max_steps: int = 80,
-             until: Callable[[], bool] | None = None, exact: bool = False, leash: float | None = None) -> Actions:
+             until: Callable[[], bool] | None = None, exact: bool = False, leash: float | None = None,
+             reach: bool = True) -> Actions:
         """Drive the target to ``pos`` (and rotation ``rot``), then wait for the TCP to
         arrive within ``tol`` m / ``rot_tol`` rad; stop early when ``until()`` holds.
         ``exact`` keeps ``rot`` as given (grasps whose wrist turn was planned). With a
         ``leash`` the target waits while the TCP lags it by more than that many metres:
         where the arm, stretched out, swings joints 1 and 3 against their torque limits, a
-        target running ahead would drag the hand off its straight line."""
+        target running ahead would drag the hand off its straight line. ``reach`` False steers
+        to ``rot`` as given, not leaned out (see :meth:`_resolve`)."""
         pos = np.asarray(pos, float)
-        rot = self._resolve(rot, pos, exact)
+        rot = self._resolve(rot, pos, exact, reach)
         s = self._speed(speed)
         for _ in range(max_steps):
             if until is not None and until():

@@ -80,6 +80,8 @@ PUSH_ROOM = 0.04  # m between a block and a wall that the pushing fingertips nee
 REACH_IN_SPEED = 0.4  # of full speed, moving in over a compartment at SAFE_Z: faster, the stretched-out
 # arm's joints (at their torque limits) lag the target and the hand swings off course
 REACH_IN_LEASH = 0.02  # m the target may run ahead of the TCP there
+REACH_POS_TOL = 0.003  # m: a pose the arm brings the TCP this near counts as within reach
+REACH_ROT_TOL = 0.03  # rad: ... and this near in rotation
 SLANT_PINCH_OVERLAP = 0.008  # m of a block's half-width along x a slanted pinch keeps between its fingers
 SLANTED_LEANS = (0.2, 0.3, 0.35, 0.4)  # rad toward +y tried for a hand grasping a long block across a compartment
 HANDLE_GRIP_OFFSET = 0.006  # m in front of the door handle's centre line to grip it
@@ -612,11 +614,11 @@ def _straddled(m: Motion, block: str) -> bool:
     return gap < max(0.003, FINGER_GAP - _half_extent(m, block, 0))
 
 
-def _reach_in(m: Motion, x: float, y: float, rot: np.ndarray, exact: bool = False) -> Actions:
+def _reach_in(m: Motion, x: float, y: float, rot: np.ndarray, exact: bool = False, reach: bool = True) -> Actions:
     """Move in over a compartment to (x, y) at SAFE_Z, slowly and on a leash: the arm is
     stretched out there (see REACH_IN_SPEED)."""
     yield from m.move([x, y, SAFE_Z], rot, speed=REACH_IN_SPEED, leash=REACH_IN_LEASH, max_steps=80, tol=0.01,
-                      exact=exact)
+                      exact=exact, reach=reach)
 
 
 def centre_in_compartment(m: Motion, block: str) -> Actions:
@@ -674,15 +676,16 @@ def centre_in_compartment(m: Motion, block: str) -> Actions:
     yield from m.move(v.tcp_pos() + [0.0, 0.0, SAFE_Z - z], rot, max_steps=60, tol=0.015, exact=True)
 
 
-def _slanted_compartment_grasp(m: Motion, block: str) -> tuple[np.ndarray, np.ndarray] | None:
+def _slanted_compartment_grasp(m: Motion, block: str) -> tuple[np.ndarray, np.ndarray, bool] | None:
     """For a compartment block that a hand closing along x cannot take (a long block lying
     across, too wide for the open fingers, or one left too near a wall or the door's edge): a
     grasp closing across the side nearest y, from a hand lying along y (3 cm wide across x)
     and leaning toward +y, which tilts the fingers' pinch so that the hand's far end rises
     clear of the back wall, as (rotation, TCP position). The hand may stand up to 1.5 cm
     toward the robot along the closing axis (the far finger then draws the block in as they
-    close). None where nothing keeps the hand in the compartment with both fingertips within
-    the block's height."""
+    close), and whether the motion is to lean it out for reach (False: steered as it is).
+    None where nothing keeps the hand in the compartment with both fingertips within the
+    block's height."""
     v = m.view
     if _width_along(m, block, np.array([1.0, 0.0])) <= GRASP_MAX_WIDTH and _straddled(m, block):
         return None
@@ -700,8 +703,12 @@ def _slanted_compartment_grasp(m: Motion, block: str) -> tuple[np.ndarray, np.nd
     # where the closing fingers meet the block: they close along the tilted axis, so the
     # upper one comes down as they close, and meets the block's far face nearer the middle
     meet = _width_along(m, block, closing[:2]) / 2 + FINGER_SPAN - FINGER_GAP
-    for lean, shift in product(SLANTED_LEANS, (0.0, 0.008, 0.015)):
-        rot = lean_out(tilted_down(yaw, lean), p)  # as the motion will steer it, far out leaning on
+    # far out the motion leans the hand on (lean_out): the pinch then tilts further; where the
+    # arm reaches the pose without that lean, it is steered to it as it is
+    hands = [(lean, lean_out(tilted_down(yaw, lean), p), True) for lean in SLANTED_LEANS]
+    if reach_lean(p)[0] > 0.0:
+        hands += [(lean, tilted_down(yaw, lean), False) for lean in SLANTED_LEANS]
+    for (lean, rot, reach), shift in product(hands, (0.0, 0.008, 0.015)):
         tips = np.array([rot @ [0.0, side * FINGER_SPAN, 0.006] for side in (-1, 1)])  # open fingertips
         z = SHELF_TOP + 0.003 - tips[:, 2].min()  # the lower fingertip just above the floor
         upper = max(float((rot @ [0.0, side * meet, 0.006])[2]) for side in (-1, 1))
@@ -716,9 +723,18 @@ def _slanted_compartment_grasp(m: Motion, block: str) -> tuple[np.ndarray, np.nd
         x = float(np.clip(tcp[0], x_lo, x_hi))
         if x_lo <= x_hi and abs(x - tcp[0]) <= max(0.0, _half_extent(m, block, 0) - SLANT_PINCH_OVERLAP):
             tcp[0] = x
-            if _off_cabinet(m, rot, tcp):
-                return rot, tcp
+            if _off_cabinet(m, rot, tcp) and (reach or _within_reach(m, rot, tcp)):
+                return rot, tcp, reach
     return None
+
+
+def _within_reach(m: Motion, rot: np.ndarray, tcp: np.ndarray) -> bool:
+    """Whether the arm brings the TCP to ``tcp`` turned ``rot``, and 3 cm above it, as they are."""
+    for rise in (0.0, 0.03):
+        dist, angle = m.view.pose_error(tcp + [0.0, 0.0, rise], rot)
+        if dist > REACH_POS_TOL or angle > REACH_ROT_TOL:
+            return False
+    return True
 
 
 def pick_from_compartment(m: Motion, block: str) -> Actions:
@@ -732,15 +748,16 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
     yield from centre_in_compartment(m, block)
     slanted = _slanted_compartment_grasp(m, block)
     if slanted is not None:  # a long block lying across the compartment
-        rot, tcp = slanted
+        rot, tcp, reach = slanted
         yield from m.grip(close=False)
-        yield from m.move(m.jitter([tcp[0], COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01, exact=True)
-        yield from _reach_in(m, tcp[0], tcp[1], rot, exact=True)
-        yield from m.move(tcp + [0.0, 0.0, 0.03], rot, max_steps=60, tol=0.006, exact=True)
-        yield from m.move(tcp, rot, speed=0.5 * m.config.fine_speed, max_steps=40, tol=0.003, exact=True)
+        yield from m.move(m.jitter([tcp[0], COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01, exact=True,
+                          reach=reach)
+        yield from _reach_in(m, tcp[0], tcp[1], rot, exact=True, reach=reach)
+        yield from m.move(tcp + [0.0, 0.0, 0.03], rot, max_steps=60, tol=0.006, exact=True, reach=reach)
+        yield from m.move(tcp, rot, speed=0.5 * m.config.fine_speed, max_steps=40, tol=0.003, exact=True, reach=reach)
         yield from m.grip(close=True)
         yield from m.move(v.tcp_pos() + [0.0, 0.0, 0.04], rot, speed=m.config.fine_speed, max_steps=40, tol=0.008,
-                          exact=True)
+                          exact=True, reach=reach)
         return
     p = v.block_pos(block)
     z = p[2] + 0.004

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from nvs_envs.rotations import euler_to_mat, quat_to_mat
+from nvs_envs.rotations import euler_to_mat, mat_to_euler, quat_to_mat
 from nvs_envs.scene.variants import BLOCKS, SceneVariant
 from nvs_envs.sim import DeskSim
 from nvs_envs.state import BUTTON, DRAWER, SLIDER, SWITCH, DeskSnapshot
@@ -81,6 +81,11 @@ class DeskView:
         g = self._geom[name]
         half = self.sim.model.geom_size[g]
         return self.sim.data.geom_xpos[g] - half, self.sim.data.geom_xpos[g] + half
+
+    def pose_error(self, pos: np.ndarray, rot: np.ndarray) -> tuple[float, float]:
+        """How near (m, rad) the arm can bring the TCP to ``pos`` turned ``rot`` (an IK check
+        on scratch data; the simulation and the controller's target are left as they are)."""
+        return self.sim.controller.pose_error(np.asarray(pos, float), mat_to_euler(np.asarray(rot, float)))
 
     def joint(self, which: int) -> float:
         """Slider, drawer, button or switch joint (indices of :mod:`nvs_envs.state`)."""
