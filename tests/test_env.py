@@ -11,6 +11,7 @@ from gymnasium.utils.env_checker import check_env
 
 import nvs_envs
 from nvs_envs.errors import InvalidActionError, InvalidStateError
+from nvs_envs.rotations import mat_to_euler
 from nvs_envs.tasks import TASK_NAMES
 
 
@@ -241,4 +242,21 @@ def test_render_rgb_array():
     env.reset(seed=0)
     frame = env.render()
     assert frame.shape == (200, 400, 3) and frame.dtype == np.uint8 and frame.std() > 10
+    env.close()
+
+
+def test_the_controller_checks_a_pose_is_within_reach_without_moving():
+    env = gym.make("nvs_envs/Desk-v0", obs_mode="state")
+    env.reset(seed=0)
+    ctl = env.unwrapped.sim.controller
+    target, q_des = ctl.target_pos.copy(), ctl.q_des.copy()
+    pos, mat = ctl.fk(q_des)
+    here = ctl.pose_error(pos, mat_to_euler(mat))
+    assert here[0] < 1e-3 and here[1] < 1e-2
+    near = ctl.pose_error(pos + [0.05, 0.05, -0.1], mat_to_euler(mat))
+    assert near[0] < 3e-3
+    far = ctl.pose_error(np.array([1.5, 0.0, 0.5]), mat_to_euler(mat))  # beyond the arm's 0.85 m
+    assert far[0] > 0.3
+    np.testing.assert_array_equal(ctl.target_pos, target)
+    np.testing.assert_array_equal(ctl.q_des, q_des)
     env.close()

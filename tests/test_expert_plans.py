@@ -206,3 +206,14 @@ def test_a_block_raked_to_be_turned_is_not_pulled_over():
     assert _run(env, "rotate_pink_block_left", seed=16,
                 watch=lambda: ups.append(np.abs(view.block_mat("pink_block")[2]).max()))
     assert min(ups) > np.cos(0.5)
+
+
+def test_a_far_slanted_pinch_is_steered_without_the_reach_lean_where_the_arm_reaches_it():
+    env = DeskEnv(scene="C", obs_mode="state", task="lift_red_block_slider")  # red: the long block in C
+    # lying nearly along x in the far (right) compartment: the reach lean would tilt the pinch
+    # 29 degrees, past the block's height
+    _start(env, "lift_red_block_slider", 18, "red_block", 0.202, 0.059, np.deg2rad(161.0), slider=0.24)
+    motion = make_expert("lift_red_block_slider", env).motion
+    rot, tcp, reach = plans._slanted_compartment_grasp(motion, "red_block")
+    assert not reach and np.degrees(np.arccos(-rot[2, 2])) < 25.0
+    assert _run(env, "lift_red_block_slider", seed=18)
