@@ -745,8 +745,13 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
     v = m.view
     yaw_now = float(v.target_euler()[2])
     yaw = min((np.pi / 2, -np.pi / 2, 3 * np.pi / 2), key=lambda y: abs(y - yaw_now) + 10.0 * (_wrist_overrun(m, y) > 0))
-    yield from centre_in_compartment(m, block)
-    slanted = _slanted_compartment_grasp(m, block)
+    # a block too wide across x for a hand closing along x gains nothing from being pushed
+    # along x (which may shove it deeper in) where the slanted pinch takes it as it lies
+    wide = _width_along(m, block, np.array([1.0, 0.0])) > GRASP_MAX_WIDTH
+    slanted = _slanted_compartment_grasp(m, block) if wide else None
+    if slanted is None:
+        yield from centre_in_compartment(m, block)
+        slanted = _slanted_compartment_grasp(m, block)
     if slanted is not None:  # a long block lying across the compartment
         rot, tcp, reach = slanted
         yield from m.grip(close=False)
