@@ -1,6 +1,7 @@
 """Expert plans in start states that need their less common moves: a compartment block by the
-wall or the door's edge, drawer blocks under the desk edge or by a side wall, a part-way door in
-the way of a full hand, a block under the door's handle, the button in a push's way."""
+wall, the door's edge or deep in, far out or lying across; drawer blocks under the desk edge,
+by a side wall or against the front wall; a part-way door in the way of a full hand; a block
+under the door's handle; the button in a push's way; a block raked out to be turned."""
 
 from __future__ import annotations
 
@@ -217,3 +218,14 @@ def test_a_far_slanted_pinch_is_steered_without_the_reach_lean_where_the_arm_rea
     rot, tcp, reach = plans._slanted_compartment_grasp(motion, "red_block")
     assert not reach and np.degrees(np.arccos(-rot[2, 2])) < 25.0
     assert _run(env, "lift_red_block_slider", seed=18)
+
+
+def test_a_grasp_deep_in_a_compartment_leans_the_wrist_off_the_top_plate():
+    env = DeskEnv(scene="D", obs_mode="state", task="lift_red_block_slider")
+    env.reset(seed=26)  # the red block 11 cm in: a level hand there strikes the top plate with its wrist
+    motion = make_expert("lift_red_block_slider", env).motion
+    p = motion.view.block_pos("red_block")
+    assert p[1] > 0.11
+    grasp = np.array([plans._compartment_grasp_x(motion, "red_block"), p[1], p[2] + 0.004])
+    assert plans._compartment_grasp_hand(motion, np.pi / 2, grasp)[2, 2] > -0.99  # leaning toward +y
+    assert _run(env, "lift_red_block_slider", seed=26)

@@ -309,7 +309,7 @@ def rake_forward(m: Motion, block: str, to_y: float = RAKE_TO_Y, floor: float = 
     yield from m.push([p[0], to_y - 0.06, floor + RAKE_Z], rot, max_steps=80,
                       until=lambda: v.block_pos(block)[1] < to_y or (upright and tipping()))
     if upright and tipping():  # the fingertip rode up the block's back and pulls it over: let it fall
-        # back, and pull on lower down
+        # back, and pull on with the fingers steeper
         yield from m.move(v.tcp_pos() + [0.0, 0.01, 0.0], rot, max_steps=10, tol=0.004)
         yield from m.hold(6)
         q = v.block_pos(block)
@@ -323,7 +323,7 @@ def rake_forward(m: Motion, block: str, to_y: float = RAKE_TO_Y, floor: float = 
 
 
 def _tilt(m: Motion, block: str) -> float:
-    """How far (rad) the block's up axis leans from the vertical (a face down: 0)."""
+    """How far (rad) the block's most upright axis leans from the vertical (any face down: 0)."""
     r = m.view.block_mat(block)
     return float(np.arccos(np.clip(np.abs(r[2]).max(), 0.0, 1.0)))
 
@@ -683,7 +683,8 @@ def _slanted_compartment_grasp(m: Motion, block: str) -> tuple[np.ndarray, np.nd
     and leaning toward +y, which tilts the fingers' pinch so that the hand's far end rises
     clear of the back wall, as (rotation, TCP position). The hand may stand up to 1.5 cm
     toward the robot along the closing axis (the far finger then draws the block in as they
-    close), and whether the motion is to lean it out for reach (False: steered as it is).
+    close) and off the block's middle along x, away from a wall; and whether the motion is to
+    lean it out for reach (False: steered as it is).
     None where nothing keeps the hand in the compartment with both fingertips within the
     block's height."""
     v = m.view
@@ -705,10 +706,10 @@ def _slanted_compartment_grasp(m: Motion, block: str) -> tuple[np.ndarray, np.nd
     meet = _width_along(m, block, closing[:2]) / 2 + FINGER_SPAN - FINGER_GAP
     # far out the motion leans the hand on (lean_out): the pinch then tilts further; where the
     # arm reaches the pose without that lean, it is steered to it as it is
-    hands = [(lean, lean_out(tilted_down(yaw, lean), p), True) for lean in SLANTED_LEANS]
+    hands = [(lean_out(tilted_down(yaw, lean), p), True) for lean in SLANTED_LEANS]
     if reach_lean(p)[0] > 0.0:
-        hands += [(lean, tilted_down(yaw, lean), False) for lean in SLANTED_LEANS]
-    for (lean, rot, reach), shift in product(hands, (0.0, 0.008, 0.015)):
+        hands += [(tilted_down(yaw, lean), False) for lean in SLANTED_LEANS]
+    for (rot, reach), shift in product(hands, (0.0, 0.008, 0.015)):
         tips = np.array([rot @ [0.0, side * FINGER_SPAN, 0.006] for side in (-1, 1)])  # open fingertips
         z = SHELF_TOP + 0.003 - tips[:, 2].min()  # the lower fingertip just above the floor
         upper = max(float((rot @ [0.0, side * meet, 0.006])[2]) for side in (-1, 1))
