@@ -229,3 +229,30 @@ def test_a_grasp_deep_in_a_compartment_leans_the_wrist_off_the_top_plate():
     grasp = np.array([plans._compartment_grasp_x(motion, "red_block"), p[1], p[2] + 0.004])
     assert plans._compartment_grasp_hand(motion, np.pi / 2, grasp)[2, 2] > -0.99  # leaning toward +y
     assert _run(env, "lift_red_block_slider", seed=26)
+
+
+def test_a_held_up_hand_counts_as_stalled_and_a_moving_one_does_not():
+    class View:
+        def __init__(self):
+            self.tcp, self.target = np.zeros(3), np.array([0.0, 0.05, 0.0])
+
+        def tcp_pos(self):
+            return self.tcp.copy()
+
+        def target_pos(self):
+            return self.target.copy()
+
+    class Hand:
+        view = View()
+
+    hand = Hand()
+    stalled = plans._stalled(hand, steps=5)
+    assert not any(stalled() for _ in range(4))  # not yet 5 steps watched
+    assert stalled()  # 5 steps without moving, 5 cm short of its target
+    moving = plans._stalled(hand, steps=5)
+    for i in range(8):
+        hand.view.tcp = np.array([0.0, 0.002 * i, 0.0])
+        assert not moving()
+    hand.view.target = hand.view.tcp.copy()  # arrived: still, but not held up
+    arrived = plans._stalled(hand, steps=5)
+    assert not any(arrived() for _ in range(6))

@@ -93,6 +93,7 @@ RAKE_TO_Y_MIN = -0.15  # ... and at most, so that it stays clear of the desk's f
 RAKE_TILT = 0.6  # rad the fingers lean toward +y when raking a block forward
 RAKE_Z = 0.022  # m above the floor the raking TCP pulls at
 RAKE_TIP = 0.12  # rad of tilt at which a raked block is being pulled over
+STALL_STEPS = 10  # steps a hand held up, moving under 2 mm, is given before a rake goes on
 RAKE_STEEP_TILT = 0.8  # rad the fingers lean once a block began to tip: they then press its back edge down as much as they pull
 FLICK_FROM = 0.07  # m of push travel after which the steady push turns into a flick
 FLICK_LEAD = 0.02  # m the target leads the TCP in the flick's steady push
@@ -300,8 +301,9 @@ def rake_forward(m: Motion, block: str, to_y: float = RAKE_TO_Y, floor: float = 
     rot = tilted_down(np.pi / 2, RAKE_TILT)
     p = v.block_pos(block)
     behind = p[1] + _half_extent(m, block, 1) + 0.028  # the leaning finger clears the top edge
-    yield from m.move(m.jitter([p[0], behind - 0.03, floor + SAFE_Z - 0.04 - TABLE_TOP]), rot, max_steps=100, tol=0.01)
-    yield from m.move([p[0], behind, floor + RAKE_Z], rot, speed=m.config.fine_speed, max_steps=60)
+    yield from m.move(m.jitter([p[0], behind - 0.03, floor + SAFE_Z - 0.04 - TABLE_TOP]), rot, max_steps=100, tol=0.01,
+                      until=_stalled(m))
+    yield from m.move([p[0], behind, floor + RAKE_Z], rot, speed=m.config.fine_speed, max_steps=60, until=_stalled(m))
 
     def tipping() -> bool:
         return _tilt(m, block) > RAKE_TIP
@@ -320,6 +322,21 @@ def rake_forward(m: Motion, block: str, to_y: float = RAKE_TO_Y, floor: float = 
         yield from m.push([q[0], to_y - 0.06, floor + RAKE_Z], steep, max_steps=80,
                           until=lambda: v.block_pos(block)[1] < to_y)
     yield from m.move(v.tcp_pos() + [0.0, -0.02, 0.1], rot, max_steps=30, tol=0.015)
+
+
+def _stalled(m: Motion, steps: int = STALL_STEPS) -> Callable[[], bool]:
+    """A move's ``until``, read once a step: the hand has moved under 2 mm over the last
+    ``steps`` steps while its target lies over 1 cm off (held up, e.g. on the door's handle)."""
+    trail: list[np.ndarray] = []
+
+    def stalled() -> bool:
+        v = m.view
+        trail.append(v.tcp_pos())
+        del trail[:-steps]
+        far = np.linalg.norm(v.target_pos() - trail[-1]) > 0.01
+        return len(trail) == steps and far and float(np.linalg.norm(trail[-1] - trail[0])) < 0.002
+
+    return stalled
 
 
 def _tilt(m: Motion, block: str) -> float:
