@@ -564,11 +564,17 @@ def _compartment_grasp_hand(m: Motion, yaw: float, tcp: np.ndarray) -> np.ndarra
     return tilted_down(yaw, COMPARTMENT_TILT)
 
 
+def _low(z: np.ndarray) -> np.ndarray:
+    """Which of the hand's corners at heights ``z`` are low enough to strike the cabinet's
+    walls and top plate (the rest pass over them)."""
+    return z < CABINET_TOP[1] + 0.01
+
+
 def _off_cabinet(m: Motion, rot: np.ndarray, tcp: np.ndarray) -> bool:
     """Whether the hand and wrist at ``tcp`` turned ``rot`` keep in front of the compartment's
     back wall and top plate where low, and off the LED standing on the top plate."""
     pts = tcp + _hand_corners(rot)
-    low = pts[:, 2] < CABINET_TOP[1] + 0.01
+    low = _low(pts[:, 2])
     if low.any() and pts[low, 1].max() >= COMPARTMENT_BACK_Y:
         return False
     lo, hi = m.view.geom_box("led")
@@ -668,7 +674,7 @@ def centre_in_compartment(m: Motion, block: str) -> Actions:
     for lean, yaw in product(HAND_LEANS, (0.0, np.pi)):
         rot = tilted_down(yaw, lean)
         off = _hand_corners(rot)
-        low = off[:, 2] + z < CABINET_TOP[1] + 0.01
+        low = _low(off[:, 2] + z)
         for y, side, room in rooms:
             in_front = y + off[:, 1] < SHELF_FRONT_Y + 0.01
             if room > PUSH_ROOM and (y + off[low, 1]).max() < COMPARTMENT_BACK_Y \
@@ -734,7 +740,7 @@ def _slanted_compartment_grasp(m: Motion, block: str) -> tuple[np.ndarray, np.nd
             continue  # the upper fingertip would close over the block
         tcp = np.array([p[0], p[1], z]) + shift * toward_robot
         off = _hand_corners(rot)
-        low = off[:, 2] + z < CABINET_TOP[1] + 0.01
+        low = _low(off[:, 2] + z)
         # off the block's middle along x, toward the compartment's, as far as the walls ask
         # and the fingers (3.4 cm wide) still pinch it
         x_lo, x_hi = lo + 0.003 - off[low, 0].min(), hi - 0.003 - off[low, 0].max()
