@@ -256,3 +256,31 @@ def test_a_held_up_hand_counts_as_stalled_and_a_moving_one_does_not():
     hand.view.target = hand.view.tcp.copy()  # arrived: still, but not held up
     arrived = plans._stalled(hand, steps=5)
     assert not any(arrived() for _ in range(6))
+
+
+def test_a_block_deep_by_the_door_edge_is_raked_forward_then_lifted():
+    env = DeskEnv(scene="C", obs_mode="state", task="lift_blue_block_slider")  # blue: the small block in C
+    # door on the right: the left compartment is open up to the door's edge at x = slider_x;
+    # 10 cm in and 1.5 cm from that edge, no push along x, no grasp closing along x and no
+    # slanted pinch fits
+    _start(env, "lift_blue_block_slider", 0, "blue_block", env.sim.variant.slider_x - 0.035, 0.10, 0.3, slider=0.0)
+    view = DeskView(env)
+    motion = make_expert("lift_blue_block_slider", env).motion
+    assert not plans._straddled(motion, "blue_block")
+    assert plans._slanted_compartment_grasp(motion, "blue_block") is None
+    rot, tcp = plans._deep_rake_pose(motion, "blue_block")
+    assert tcp[1] > view.block_pos("blue_block")[1] and plans._off_cabinet(motion, rot, tcp)
+    ys: list[float] = []
+    assert _run(env, "lift_blue_block_slider", watch=lambda: ys.append(float(view.block_pos("blue_block")[1])))
+    assert min(ys) < plans.DEEP_RAKE_TO_Y + 0.005  # it was raked forward first
+
+
+def test_no_deep_rake_where_the_fingertips_find_no_room_behind_the_block():
+    env = DeskEnv(scene="C", obs_mode="state", task="lift_blue_block_slider")
+    x = env.sim.variant.slider_x - 0.035
+    _start(env, "lift_blue_block_slider", 0, "blue_block", x, 0.10, 0.0, slider=0.0)
+    motion = make_expert("lift_blue_block_slider", env).motion
+    assert plans._deep_rake_pose(motion, "blue_block") is not None  # 4 cm from the back wall
+    _start(env, "lift_blue_block_slider", 0, "blue_block", x, 0.125, 0.0, slider=0.0)
+    motion = make_expert("lift_blue_block_slider", env).motion
+    assert plans._deep_rake_pose(motion, "blue_block") is None  # 1.5 cm: the fingertips would land on its top

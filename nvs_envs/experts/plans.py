@@ -74,6 +74,7 @@ HAND_BOX = (np.array([-0.032, -0.104, -0.166]), np.array([0.032, 0.104, -0.074])
 WRIST_BOX = (np.array([-0.044, -0.054, -0.195]), np.array([0.044, 0.088, -0.14]))  # the wrist (link 7) above it
 FINGER_HALF_WIDTH = 0.017  # m: the closed fingertips, half their extent across the closing axis
 COMPARTMENT_BACK_Y = 0.148  # the hand keeps in front of this y low in a compartment (back wall, top plate)
+COMPARTMENT_BACK_WALL_Y = 0.16  # the compartments' back wall's front face
 FIT_MARGIN = 0.005  # m kept between a hand grasping in a compartment and its walls
 FINGER_GAP = 0.037  # m from the middle of the open hand to a finger's inner face, less a little clearance
 PUSH_ROOM = 0.04  # m between a block and a wall that the pushing fingertips need
@@ -84,6 +85,14 @@ REACH_POS_TOL = 0.003  # m: a pose the arm brings the TCP this near counts as wi
 REACH_ROT_TOL = 0.03  # rad: ... and this near in rotation
 SLANT_PINCH_OVERLAP = 0.008  # m of a block's half-width along x a slanted pinch keeps between its fingers
 SLANTED_LEANS = (0.2, 0.3, 0.35, 0.4)  # rad toward +y tried for a hand grasping a long block across a compartment
+CLOSED_TIPS = ((np.array([-0.017, -0.016, -0.012]), np.array([0.017, 0.016, 0.013])),  # the closed fingers, TCP
+                (np.array([-0.019, -0.021, -0.044]), np.array([0.019, 0.021, -0.012])))  # frame: tips, and above them
+DEEP_RAKE_LEANS = (0.6, 0.7, 0.8, 0.9, 1.0)  # rad toward +y tried for a hand raking a block out of a compartment's depth
+DEEP_RAKE_Z = 0.006  # m above a block's top that the hand raking it out of a compartment's depth comes down to
+DEEP_RAKE_PRESS = 0.015  # m below that the target runs as it pulls: the fingertips press down behind the block
+DEEP_RAKE_TO_Y = 0.06  # block y a rake out of a compartment's depth brings it to
+DEEP_RAKE_FROM_Y = 0.07  # ... and beyond which a block is raked at all
+DEEP_RAKE_SLANT = 0.5  # rad off -y toward the compartment's middle that the rake pulls (away from the wall)
 HANDLE_GRIP_OFFSET = 0.006  # m in front of the door handle's centre line to grip it
 DRAWER_INNER_FROM_HANDLE = 0.05  # m from the drawer handle's centre back to its front wall's inner face
 DRAWER_GRASP_RISE = 0.008  # m above a drawer block's middle it is grasped: the hand then passes over the drawer's walls
@@ -584,9 +593,13 @@ def _off_cabinet(m: Motion, rot: np.ndarray, tcp: np.ndarray) -> bool:
 
 def _hand_corners(rot: np.ndarray) -> np.ndarray:
     """World offsets from the TCP of the corners of the hand body and the wrist above it."""
-    corners = [[x, y, z] for lo, hi in (HAND_BOX, WRIST_BOX)
-               for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
-    return np.array(corners) @ rot.T
+    return np.vstack([_box_corners(box, rot) for box in (HAND_BOX, WRIST_BOX)])
+
+
+def _box_corners(box: tuple[np.ndarray, np.ndarray], rot: np.ndarray) -> np.ndarray:
+    """World offsets from the TCP of the corners of a box given in the TCP frame (low, high)."""
+    lo, hi = box
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]) @ rot.T
 
 
 def _hand_fit(m: Motion) -> tuple[float, float]:
@@ -761,11 +774,66 @@ def _within_reach(m: Motion, rot: np.ndarray, tcp: np.ndarray) -> bool:
     return True
 
 
+def _deep_rake_pose(m: Motion, block: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """For a compartment block lying too deep for the slanted pinch and too near a wall for a
+    hand closing along x: a hand lying along y, its closed fingertips leaning toward +y down
+    behind the block's back face (4 mm from it, or less where the back wall leaves less room),
+    from which pulling toward -y drags the block forward, as (rotation, TCP position). The hand
+    leans as little as keeps its back end off the back wall and the top plate, its front end
+    off the floor and its sides off the walls; None where no lean fits, or where the
+    fingertips find no room behind the block (they would come down on its top and tip it over
+    as they pull, and it falls back)."""
+    v = m.view
+    p = v.block_pos(block)
+    back, top = p[1] + _half_extent(m, block, 1), p[2] + v.block_half_size(block)[2]
+    lo, hi = _open_span(m)
+    z = top + DEEP_RAKE_Z
+    for lean, yaw in product(DEEP_RAKE_LEANS, (0.0, np.pi)):
+        rot = tilted_down(yaw, lean)
+        hand, tips = _hand_corners(rot), np.vstack([_box_corners(box, rot) for box in CLOSED_TIPS])
+        below = z + tips[:, 2] < top - 0.004  # the fingertips' part that reaches down past its top
+        y = min(back + 0.004 - tips[below, 1].min(), COMPARTMENT_BACK_WALL_Y - 0.004 - tips[:, 1].max())
+        if y + tips[below, 1].min() < back:
+            continue  # no room for the fingertips behind it: they would come down on its top
+        sides = z + hand[:, 2] < CABINET_TOP[0] + 0.01  # below the side walls' top
+        x_lo, x_hi = lo + 0.004 - hand[sides, 0].min(), hi - 0.004 - hand[sides, 0].max()
+        span = _footprint_x(m, block, back - 0.008)
+        if x_lo > x_hi or span is None:
+            continue
+        tcp = np.array([float(np.clip(p[0], x_lo, x_hi)), y, z])
+        if min(span[1], tcp[0] + FINGER_HALF_WIDTH) - max(span[0], tcp[0] - FINGER_HALF_WIDTH) < 0.006:
+            continue  # the fingertips would miss the block's back
+        if (z + hand[:, 2]).min() > SHELF_TOP + 0.003 and _off_cabinet(m, rot, tcp) \
+                and _off_cabinet(m, rot, tcp + [0.0, 0.0, 0.04]):
+            return rot, tcp
+    return None
+
+
+def rake_out_of_compartment(m: Motion, block: str, rot: np.ndarray, tcp: np.ndarray) -> Actions:
+    """Pull a block lying deep in a compartment forward from behind (see :func:`_deep_rake_pose`),
+    slanting away from the wall, until it lies at DEEP_RAKE_TO_Y, where the slanted pinch or
+    a push clear of the wall fits, and let it settle."""
+    v = m.view
+    yield from m.grip(close=True)
+    yield from m.move(m.jitter([tcp[0], COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01, exact=True)
+    yield from _reach_in(m, tcp[0], tcp[1], rot, exact=True)
+    yield from m.move(tcp, rot, speed=m.config.fine_speed, max_steps=30, tol=0.004, exact=True, until=_stalled(m))
+    p = v.block_pos(block)
+    pull = tcp[1] - p[1] + DEEP_RAKE_TO_Y - 0.02
+    lo, hi = _open_span(m)
+    dx = np.sign((lo + hi) / 2 - p[0]) * np.tan(DEEP_RAKE_SLANT) * (tcp[1] - pull)  # toward the compartment's middle
+    yield from m.push([tcp[0] + dx, pull, tcp[2] - DEEP_RAKE_PRESS], rot, max_steps=80, exact=True,
+                      until=lambda: v.block_pos(block)[1] < DEEP_RAKE_TO_Y)
+    yield from m.move(v.tcp_pos() + [0.0, 0.0, 0.06], rot, max_steps=30, tol=0.01, exact=True)
+    yield from m.hold(8)
+
+
 def pick_from_compartment(m: Motion, block: str) -> Actions:
     """Grasp a block in a slider compartment with the fingers straddling it along x (the hand
     fits the compartment only that way), first pushed along x if it lies too near a wall:
     down in front of it and in at grasp height, or, with a table block in front, down into
-    the compartment from above; close, rise 4 cm under the cabinet top and back out."""
+    the compartment from above; close, rise 4 cm under the cabinet top and back out. A block
+    that neither this nor the slanted pinch takes, lying deep, is first raked forward."""
     v = m.view
     yaw_now = float(v.target_euler()[2])
     yaw = min((np.pi / 2, -np.pi / 2, 3 * np.pi / 2), key=lambda y: abs(y - yaw_now) + 10.0 * (_wrist_overrun(m, y) > 0))
@@ -776,6 +844,13 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
     if slanted is None:
         yield from centre_in_compartment(m, block)
         slanted = _slanted_compartment_grasp(m, block)
+    if slanted is None and not _straddled(m, block) and v.block_pos(block)[1] > DEEP_RAKE_FROM_Y:
+        # too deep and near a wall: rake it forward first
+        deep = _deep_rake_pose(m, block)
+        if deep is not None:
+            yield from rake_out_of_compartment(m, block, *deep)
+            yield from centre_in_compartment(m, block)
+            slanted = _slanted_compartment_grasp(m, block)
     if slanted is not None:  # a long block lying across the compartment
         rot, tcp, reach = slanted
         yield from m.grip(close=False)
