@@ -1,7 +1,9 @@
 """Start-state samplers: CALVIN's default reset and concrete states for a symbolic state.
 
 Blocks are placed on their surface at a uniform position and yaw and resampled until no two
-blocks on the same surface touch (their bounding circles are apart).
+blocks on the same surface touch (their bounding circles are apart) and none would start inside
+the sliding door or a compartment's walls (a spawn box holds block centres, so a turned block
+near its edge can reach into them, and the physics would throw it out on the first step).
 """
 
 from __future__ import annotations
@@ -20,11 +22,38 @@ SWITCH_TOP = 0.088
 DRAWER_FLOOR_Z = 0.28
 SURFACES = ("table", "slider_left", "slider_right")
 MAX_TRIES = 1000
+# The static parts a block may start against but not inside (scene/builder.py, assets/desk.xml):
+DOOR_Y = (0.002, 0.018)  # the sliding door's faces
+COMPARTMENT_BACK_Y = 0.16  # the compartments' back wall
+DIVIDER_HALF = 0.005  # half the wall between the two compartments
+CLEARANCE = 0.002  # m a block's footprint keeps from them
 
 
 def _radius(variant: SceneVariant, block: str) -> float:
     hx, hy, _ = variant.block_half_size(block)
     return float(np.hypot(hx, hy))
+
+
+def _footprint_half(variant: SceneVariant, block: str, yaw: float) -> np.ndarray:
+    """Half the x and y extents of a block's footprint turned ``yaw`` about z."""
+    hx, hy, _ = variant.block_half_size(block)
+    c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
+    return np.array([hx * c + hy * s, hx * s + hy * c])
+
+
+def _clear_of_cabinet(variant: SceneVariant, door: float, surface: str, xy: np.ndarray, half: np.ndarray) -> bool:
+    """Whether a footprint at ``xy`` with half extents ``half`` on ``surface`` keeps out of the
+    sliding door (at joint position ``door``) and, in a compartment, of its walls."""
+    x0, travel = variant.slider_x, variant.slider_travel
+    lo, hi = xy - half - CLEARANCE, xy + half + CLEARANCE
+    door_x = (x0 - door, x0 + travel - door)
+    if lo[0] < door_x[1] and hi[0] > door_x[0] and lo[1] < DOOR_Y[1] and hi[1] > DOOR_Y[0]:
+        return False
+    if surface == "slider_left":
+        return hi[1] <= COMPARTMENT_BACK_Y and lo[0] >= x0 - travel and hi[0] <= x0 - DIVIDER_HALF
+    if surface == "slider_right":
+        return hi[1] <= COMPARTMENT_BACK_Y and lo[0] >= x0 + DIVIDER_HALF and hi[0] <= x0 + travel
+    return True
 
 
 def drawer_box(variant: SceneVariant) -> tuple[float, float, float, float]:
@@ -64,12 +93,16 @@ def place_blocks(variant: SceneVariant, rng: np.random.Generator, locations: dic
             locations[a] != locations[b] or np.linalg.norm(pos[a] - pos[b]) > _radius(variant, a) + _radius(variant, b) + 0.005
             for i, a in enumerate(flat) for b in flat[i + 1:]
         ):
-            break
+            yaw = {b: rng.uniform(*yaw_range) for b in flat}
+            door = float(scene_obs[SLIDER])
+            if all(_clear_of_cabinet(variant, door, locations[b], pos[b], _footprint_half(variant, b, yaw[b]))
+                   for b in flat):
+                break
     else:
         raise RuntimeError(f"no collision-free block placement found for {locations}")
     for b in flat:
         sl = block_slice(b)
-        scene_obs[sl] = [pos[b][0], pos[b][1], floor_z[locations[b]], 0.0, 0.0, rng.uniform(*yaw_range)]
+        scene_obs[sl] = [pos[b][0], pos[b][1], floor_z[locations[b]], 0.0, 0.0, yaw[b]]
     bottom = [b for b in BLOCKS if locations[b] == "stacked_bottom"]
     for b in BLOCKS:
         if locations[b] == "stacked_bottom":
