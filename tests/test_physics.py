@@ -175,3 +175,14 @@ def test_no_sampled_start_has_a_block_inside_the_door_or_a_compartment_wall(scen
             pair = {int(c.geom1), int(c.geom2)}
             if pair & blocks and pair & static:
                 assert c.dist > -0.001, (seed, [sim.model.geom(g).name for g in pair], c.dist)
+
+
+def test_a_sampled_stack_keeps_clear_of_the_table_block():
+    variant = DeskSim("D").variant
+    locations = {"red_block": "stacked_bottom", "blue_block": "stacked_top", "pink_block": "table"}
+    radius = {b: float(np.hypot(*variant.block_half_size(b)[:2])) for b in BLOCKS}
+    for seed in range(300):
+        scene_obs = np.zeros(SCENE_OBS_DIM)
+        place_blocks(variant, np.random.default_rng(seed), locations, scene_obs)
+        base, other = scene_obs[block_slice("red_block")][:2], scene_obs[block_slice("pink_block")][:2]
+        assert np.linalg.norm(base - other) > max(radius["red_block"], radius["blue_block"]) + radius["pink_block"]

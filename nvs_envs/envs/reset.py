@@ -1,9 +1,10 @@
 """Start-state samplers: CALVIN's default reset and concrete states for a symbolic state.
 
 Blocks are placed on their surface at a uniform position and yaw and resampled until no two
-blocks on the same surface touch (their bounding circles are apart) and none would start inside
-the sliding door or a compartment's walls (a spawn box holds block centres, so a turned block
-near its edge can reach into them, and the physics would throw it out on the first step).
+blocks on the same surface touch (their bounding circles are apart; a stack counts as one) and
+none would start inside the sliding door or a compartment's walls (a spawn box holds block
+centres, so a turned block near its edge can reach into them, and the physics would throw it
+out on the first step).
 """
 
 from __future__ import annotations
@@ -104,11 +105,20 @@ def place_blocks(variant: SceneVariant, rng: np.random.Generator, locations: dic
         sl = block_slice(b)
         scene_obs[sl] = [pos[b][0], pos[b][1], floor_z[locations[b]], 0.0, 0.0, yaw[b]]
     bottom = [b for b in BLOCKS if locations[b] == "stacked_bottom"]
-    for b in BLOCKS:
-        if locations[b] == "stacked_bottom":
-            x0, x1, y0, y1 = boxes["table"]
-            scene_obs[block_slice(b)] = [rng.uniform(x0 + 0.03, x1 - 0.03), rng.uniform(y0, y1), SPAWN_Z, 0, 0,
-                                         rng.uniform(*yaw_range)]
+    if bottom:  # the stack keeps clear of the table blocks and the door, as they do of each other
+        stack = [b for b in BLOCKS if locations[b] in ("stacked_bottom", "stacked_top")]
+        radius = max(_radius(variant, b) for b in stack)
+        table = [b for b in flat if locations[b] == "table"]
+        x0, x1, y0, y1 = boxes["table"]
+        for _ in range(MAX_TRIES):
+            pose = [rng.uniform(x0 + 0.03, x1 - 0.03), rng.uniform(y0, y1), SPAWN_Z, 0, 0, rng.uniform(*yaw_range)]
+            xy = np.array(pose[:2])
+            if all(np.linalg.norm(xy - pos[b]) > radius + _radius(variant, b) + 0.005 for b in table) \
+                    and _clear_of_cabinet(variant, float(scene_obs[SLIDER]), "table", xy, np.array([radius, radius])):
+                break
+        else:
+            raise RuntimeError(f"no collision-free stack placement found for {locations}")
+        scene_obs[block_slice(bottom[0])] = pose
     for b in BLOCKS:
         if locations[b] == "stacked_top":
             base = scene_obs[block_slice(bottom[0])]
