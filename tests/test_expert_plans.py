@@ -170,6 +170,18 @@ def test_a_push_slants_past_the_button():
     assert motion.view.led() == led  # the cap was not pressed
 
 
+def test_a_push_slanting_toward_the_cabinet_leans_the_hand_for_where_it_ends():
+    env = DeskEnv(scene="C", obs_mode="state", task="push_red_block_left")
+    env.reset(seed=0, options={"task": "push_red_block_left"})
+    button = DeskView(env).geom_pos("button_cap")
+    # 1 cm in front of the cap's line: the push line runs 9 cm toward the cabinet, the hand's
+    # back edge to the door's handle
+    _start(env, "push_red_block_left", 11, "red_block", button[0] + 0.126, button[1] - 0.011, np.deg2rad(12.0))
+    motion = make_expert("push_red_block_left", env).motion
+    assert plans._button_slope(motion, "red_block", -1) > 0.5
+    assert _run(env, "push_red_block_left", seed=11)
+
+
 def test_a_long_block_raked_from_the_handle_comes_out_far_enough_for_the_hand():
     env = DeskEnv(scene="B", obs_mode="state", task="lift_blue_block_table")  # blue: the long block in B
     travel = env.sim.variant.slider_travel

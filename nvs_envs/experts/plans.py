@@ -928,11 +928,12 @@ def push(m: Motion, block: str, sign: int) -> Actions:
     back = p[0] - sign * (_half_extent(m, block, 0) + 0.03)
     # close in front of the cabinet the fingers lean toward +y, the hand clear of the door's handle
     span = sorted((back, back + sign * 0.16))
-    lean = _cabinet_lean(m, 1.5, p[1], span[0] - HAND_HALF_LENGTH, span[1] + HAND_HALF_LENGTH)
+    k = _button_slope(m, block, sign)  # the push line's dy per unit of x travel (past the button)
+    # the lean for the push line's end nearest the cabinet (a slanted one runs toward it)
+    lean = _cabinet_lean(m, 1.5, max(p[1], p[1] + k * 0.16), span[0] - HAND_HALF_LENGTH, span[1] + HAND_HALF_LENGTH)
     lean = HAND_LEANS[-1] if lean is None else lean
     rot = tilted_down(1.5, lean) if lean else top_down(1.5)
     z = TABLE_TOP + 0.015
-    k = _button_slope(m, block, sign)  # the push line's dy per unit of x travel (past the button)
     ahead = np.array([sign, k]) / np.hypot(1.0, k)
     yield from m.move(m.jitter([back, p[1], SAFE_Z - 0.05]), rot, max_steps=100, tol=0.01)
     yield from m.move([back, p[1], z], rot, speed=m.config.fine_speed, max_steps=50)
