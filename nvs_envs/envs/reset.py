@@ -25,7 +25,7 @@ SURFACES = ("table", "slider_left", "slider_right")
 MAX_TRIES = 1000
 # The static parts a block may start against but not inside (scene/builder.py, assets/desk.xml):
 DOOR_Y = (0.002, 0.018)  # the sliding door's faces
-COMPARTMENT_BACK_Y = 0.16  # the compartments' back wall
+COMPARTMENT_BACK_WALL_Y = 0.16  # the compartments' back wall's front face
 DIVIDER_HALF = 0.005  # half the wall between the two compartments
 CLEARANCE = 0.002  # m a block's footprint keeps from them
 
@@ -51,9 +51,9 @@ def _clear_of_cabinet(variant: SceneVariant, door: float, surface: str, xy: np.n
     if lo[0] < door_x[1] and hi[0] > door_x[0] and lo[1] < DOOR_Y[1] and hi[1] > DOOR_Y[0]:
         return False
     if surface == "slider_left":
-        return hi[1] <= COMPARTMENT_BACK_Y and lo[0] >= x0 - travel and hi[0] <= x0 - DIVIDER_HALF
+        return hi[1] <= COMPARTMENT_BACK_WALL_Y and lo[0] >= x0 - travel and hi[0] <= x0 - DIVIDER_HALF
     if surface == "slider_right":
-        return hi[1] <= COMPARTMENT_BACK_Y and lo[0] >= x0 + DIVIDER_HALF and hi[0] <= x0 + travel
+        return hi[1] <= COMPARTMENT_BACK_WALL_Y and lo[0] >= x0 + DIVIDER_HALF and hi[0] <= x0 + travel
     return True
 
 

@@ -15,7 +15,7 @@ import numpy as np
 from nvs_envs.experts.motion import (
     SAFE_Z, Actions, Motion, facing_forward, lean_out, reach_lean, tilted_down, top_down,
 )
-from nvs_envs.envs.reset import DRAWER_FLOOR_Z
+from nvs_envs.envs.reset import COMPARTMENT_BACK_WALL_Y, DRAWER_FLOOR_Z
 from nvs_envs.scene.builder import CABINET_TOP, TABLE_FRONT_Y, TABLE_Z
 from nvs_envs.scene.variants import BLOCKS
 from nvs_envs.sim import CONTROL_HZ
@@ -74,7 +74,6 @@ HAND_BOX = (np.array([-0.032, -0.104, -0.166]), np.array([0.032, 0.104, -0.074])
 WRIST_BOX = (np.array([-0.044, -0.054, -0.195]), np.array([0.044, 0.088, -0.14]))  # the wrist (link 7) above it
 FINGER_HALF_WIDTH = 0.017  # m: the closed fingertips, half their extent across the closing axis
 COMPARTMENT_BACK_Y = 0.148  # the hand keeps in front of this y low in a compartment (back wall, top plate)
-COMPARTMENT_BACK_WALL_Y = 0.16  # the compartments' back wall's front face
 FIT_MARGIN = 0.005  # m kept between a hand grasping in a compartment and its walls
 FINGER_GAP = 0.037  # m from the middle of the open hand to a finger's inner face, less a little clearance
 PUSH_ROOM = 0.04  # m between a block and a wall that the pushing fingertips need
@@ -775,8 +774,8 @@ def _within_reach(m: Motion, rot: np.ndarray, tcp: np.ndarray) -> bool:
 
 
 def _deep_rake_pose(m: Motion, block: str) -> tuple[np.ndarray, np.ndarray] | None:
-    """For a compartment block lying too deep for the slanted pinch and too near a wall for a
-    hand closing along x: a hand lying along y, its closed fingertips leaning toward +y down
+    """For a compartment block that neither a hand closing along x (near a wall, or too wide)
+    nor the slanted pinch (lying too deep) takes: a hand lying along y, its closed fingertips leaning toward +y down
     behind the block's back face (4 mm from it, or less where the back wall leaves less room),
     from which pulling toward -y drags the block forward, as (rotation, TCP position). The hand
     leans as little as keeps its back end off the back wall and the top plate, its front end
@@ -819,10 +818,10 @@ def rake_out_of_compartment(m: Motion, block: str, rot: np.ndarray, tcp: np.ndar
     yield from _reach_in(m, tcp[0], tcp[1], rot, exact=True)
     yield from m.move(tcp, rot, speed=m.config.fine_speed, max_steps=30, tol=0.004, exact=True, until=_stalled(m))
     p = v.block_pos(block)
-    pull = tcp[1] - p[1] + DEEP_RAKE_TO_Y - 0.02
+    to_y = tcp[1] - p[1] + DEEP_RAKE_TO_Y - 0.02  # the TCP's, a little past where the block should stop
     lo, hi = _open_span(m)
-    dx = np.sign((lo + hi) / 2 - p[0]) * np.tan(DEEP_RAKE_SLANT) * (tcp[1] - pull)  # toward the compartment's middle
-    yield from m.push([tcp[0] + dx, pull, tcp[2] - DEEP_RAKE_PRESS], rot, max_steps=80, exact=True,
+    dx = np.sign((lo + hi) / 2 - p[0]) * np.tan(DEEP_RAKE_SLANT) * (tcp[1] - to_y)  # toward the compartment's middle
+    yield from m.push([tcp[0] + dx, to_y, tcp[2] - DEEP_RAKE_PRESS], rot, max_steps=80, exact=True,
                       until=lambda: v.block_pos(block)[1] < DEEP_RAKE_TO_Y)
     yield from m.move(v.tcp_pos() + [0.0, 0.0, 0.06], rot, max_steps=30, tol=0.01, exact=True)
     yield from m.hold(8)
@@ -845,7 +844,7 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
         yield from centre_in_compartment(m, block)
         slanted = _slanted_compartment_grasp(m, block)
     if slanted is None and not _straddled(m, block) and v.block_pos(block)[1] > DEEP_RAKE_FROM_Y:
-        # too deep and near a wall: rake it forward first
+        # neither grasp fits and it lies deep: rake it forward first
         deep = _deep_rake_pose(m, block)
         if deep is not None:
             yield from rake_out_of_compartment(m, block, *deep)
