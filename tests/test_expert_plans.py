@@ -1,7 +1,8 @@
 """Expert plans in start states that need their less common moves: a compartment block by the
-wall, the door's edge or deep in, far out or lying across; drawer blocks under the desk edge,
-by a side wall or against the front wall; a part-way door in the way of a full hand; a block
-under the door's handle; the button in a push's way; a block raked out to be turned."""
+wall, the door's edge or deep in (raked forward), far out or lying across; drawer blocks under
+the desk edge, by a side wall or against the front wall; a part-way door in the way of a full
+hand; a block under the door's handle; the button in a push's way (and the slanted push toward
+the cabinet); a block raked out to be turned."""
 
 from __future__ import annotations
 

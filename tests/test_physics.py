@@ -1,15 +1,17 @@
-"""Physics of the desk: light logic, door limits, rest stability, grasping, a random-action fuzz."""
+"""Physics of the desk: light logic, door limits, rest stability, grasping, a random-action fuzz,
+and sampled starts that leave every block outside the door, the walls and the other blocks."""
 
 from __future__ import annotations
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 
 import nvs_envs  # noqa: F401
 from nvs_envs.scene.variants import BLOCKS, SCENES
 from nvs_envs.sim import DeskSim
-from nvs_envs.envs.reset import articulations, default_scene_obs, place_blocks
+from nvs_envs.envs.reset import SURFACES, articulations, default_scene_obs, place_blocks
 from nvs_envs.state import BUTTON, DRAWER, LED, LIGHTBULB, SCENE_OBS_DIM, SLIDER, block_slice
 
 IDLE = np.array([0, 0, 0, 0, 0, 0, 1.0])
@@ -152,21 +154,18 @@ def test_fuzz_long(seed):
 def test_no_sampled_start_has_a_block_inside_the_door_or_a_compartment_wall(scene):
     # a turned block near a spawn box's edge reaches past it; inside the door or a wall, the
     # physics throws it out on the first step (onto the desk, into the drawer)
-    import mujoco
-
     sim = DeskSim(scene)
     blocks = {sim.model.geom(b).id for b in BLOCKS}
     static = {g for g in range(sim.model.ngeom)
               if (sim.model.geom(g).name or "").startswith(("slider_door", "cabinet_"))}
     assert static
-    surfaces = ("table", "slider_left", "slider_right")
     for seed in range(200):
         rng = np.random.default_rng(seed)
         scene_obs = articulations(sim.variant, slider_left=bool(seed % 2), drawer_open=False, bulb=False, led=False)
         scene_obs = np.concatenate([scene_obs, np.zeros(SCENE_OBS_DIM - 6)])
         locations: dict[str, str] = {}
         for b in BLOCKS:  # at most one block per compartment, as in every symbolic start
-            surface = surfaces[int(rng.integers(3))]
+            surface = SURFACES[int(rng.integers(len(SURFACES)))]
             locations[b] = "table" if surface != "table" and surface in locations.values() else surface
         place_blocks(sim.variant, rng, locations, scene_obs)
         sim.set_from_obs(sim.initial_robot_obs(), scene_obs)
