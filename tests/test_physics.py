@@ -185,3 +185,11 @@ def test_a_sampled_stack_keeps_clear_of_the_table_block():
         place_blocks(variant, np.random.default_rng(seed), locations, scene_obs)
         base, other = scene_obs[block_slice("red_block")][:2], scene_obs[block_slice("pink_block")][:2]
         assert np.linalg.norm(base - other) > max(radius["red_block"], radius["blue_block"]) + radius["pink_block"]
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_the_default_reset_draws_the_surfaces_again_where_the_blocks_do_not_fit(scene):
+    variant = DeskSim(scene).variant
+    for seed in range(200):  # e.g. C seed 6 first puts all three blocks in the narrow left compartment
+        scene_obs = default_scene_obs(variant, np.random.default_rng(seed))
+        assert np.isfinite(scene_obs).all()

@@ -23,6 +23,7 @@ SWITCH_TOP = 0.088
 DRAWER_FLOOR_Z = 0.28
 SURFACES = ("table", "slider_left", "slider_right")
 MAX_TRIES = 1000
+SURFACE_TRIES = 20  # draws of the blocks' surfaces for the default reset
 # The static parts a block may start against but not inside (scene/builder.py, assets/desk.xml):
 DOOR_Y = (0.002, 0.018)  # the sliding door's faces
 COMPARTMENT_BACK_WALL_Y = 0.16  # the compartments' back wall's front face
@@ -126,8 +127,14 @@ def place_blocks(variant: SceneVariant, rng: np.random.Generator, locations: dic
 
 
 def default_scene_obs(variant: SceneVariant, rng: np.random.Generator) -> np.ndarray:
-    """CALVIN's default reset: doors, button, switch at 0, lights off, blocks on random surfaces."""
+    """CALVIN's default reset: doors, button, switch at 0, lights off, blocks on random surfaces
+    (drawn again where they do not fit there, e.g. all three blocks in a narrow compartment)."""
     scene_obs = np.zeros(SCENE_OBS_DIM)
-    locations = {b: SURFACES[int(rng.integers(len(SURFACES)))] for b in BLOCKS}
-    place_blocks(variant, rng, locations, scene_obs)
-    return scene_obs
+    for _ in range(SURFACE_TRIES):
+        locations = {b: SURFACES[int(rng.integers(len(SURFACES)))] for b in BLOCKS}
+        try:
+            place_blocks(variant, rng, locations, scene_obs)
+        except RuntimeError:
+            continue
+        return scene_obs
+    raise RuntimeError(f"no surfaces found that the blocks fit in {SURFACE_TRIES} draws")
