@@ -2,7 +2,7 @@
 wall, the door's edge or deep in (raked forward), far out or lying across; drawer blocks under
 the desk edge, by a side wall or against the front wall; a part-way door in the way of a full
 hand; a block under the door's handle; the button in a push's way (and the slanted push toward
-the cabinet); a block raked out to be turned."""
+the cabinet); a block raked out to be turned; a block stacked close in front of the door."""
 
 from __future__ import annotations
 
@@ -297,3 +297,13 @@ def test_no_deep_rake_where_the_fingertips_find_no_room_behind_the_block():
     _start(env, "lift_blue_block_slider", 0, "blue_block", x, 0.125, 0.0, slider=0.0)
     motion = make_expert("lift_blue_block_slider", env).motion
     assert plans._deep_rake_pose(motion, "blue_block") is None  # 1.5 cm: the fingertips would land on its top
+
+
+def test_a_block_is_stacked_with_a_leaning_hand_close_in_front_of_the_door():
+    env = DeskEnv(scene="B", obs_mode="state", task="stack_block")
+    env.reset(seed=9)  # the base lies 7.5 cm in front of the door: a top-down hand strikes it
+    motion = make_expert("stack_block", env).motion
+    base = "blue_block"
+    assert motion.view.held_block() == "pink_block" and motion.view.block_pos(base)[1] > -0.08
+    assert not plans.hand_clear(motion, base, plans.grasp_yaws(motion, base))
+    assert _run(env, "stack_block", seed=9)

@@ -49,6 +49,8 @@ HANDLE_HALF_WIDTH = 0.008  # m: the door handle's bar, half its width along x
 ROTATE_LIFT = 0.06  # m a block is lifted to be turned
 ROTATE_HANDLE_RISE = 0.02  # m more it is lifted there: the hand's body then passes over the handle's top
 ROTATE_MAX_TRAVEL = 0.08  # m a block to be turned may be raked out (the task fails one moved 0.1 m)
+STACK_LEAN_SHIFT = 0.012  # m toward the robot a leaning hand sets a block down on another: tilted with
+# the hand, the block reaches further back, and set down centred it would come to rest against the door
 ROTATE_AWAY = 0.07  # m a block taken close in front of the cabinet is carried out from it to be turned
 FINGER_SPAN = 0.048  # m from the grasp point to each open finger
 FINGER_RADIUS = 0.015
@@ -1088,7 +1090,8 @@ def _compartment_occupant(m: Motion, held: str, x: float) -> str | None:
 
 
 def stack(m: Motion) -> Actions:
-    """stack_block: set the held block on another block lying on the work surface."""
+    """stack_block: set the held block on another block lying on the work surface (close in
+    front of the cabinet with the hand leaning off the door, as a grasp there)."""
     v = m.view
     block = v.held_block()
     if block is None:
@@ -1102,10 +1105,20 @@ def stack(m: Motion) -> Actions:
     p = v.block_pos(base)
     top = p[2] + v.block_half_size(base)[2] + v.block_half_size(block)[2]
     yaw = grasp_yaws(m, base)
+    rot = top_down(yaw)
     # centre the held block, not the hand, over the base: a block taken off-centre (in a
     # compartment) would otherwise overhang and topple off
     off = v.tcp_pos()[:2] - v.block_pos(block)[:2]
-    yield from release_at(m, np.array([p[0] + off[0], p[1] + off[1], top + 0.006]), top_down(yaw))
+    if not hand_clear(m, base, yaw):
+        # close in front of the cabinet a top-down hand strikes the door or its handle: one
+        # closing along x, leaning toward +y as far as keeps it off them (as a grasp there)
+        yaw_now = float(v.target_euler()[2])
+        yaw = min((np.pi / 2 + k * np.pi for k in range(-3, 4)),
+                  key=lambda y: abs(y - yaw_now) + 100.0 * (_wrist_overrun(m, y) > 0))
+        lean = _cabinet_lean(m, yaw, p[1], p[0] - HAND_HALF_LENGTH, p[0] + HAND_HALF_LENGTH)
+        rot = tilted_down(yaw, HAND_LEANS[-1] if lean is None else lean)
+        off[1] -= STACK_LEAN_SHIFT
+    yield from release_at(m, np.array([p[0] + off[0], p[1] + off[1], top + 0.006]), rot)
 
 
 def unstack(m: Motion) -> Actions:
