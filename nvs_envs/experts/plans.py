@@ -288,15 +288,20 @@ def _cabinet_grasp(m: Motion, block: str, turns: tuple[float, ...]) -> tuple[flo
     """For a block close in front of the cabinet: a grasp closing along x with the fingers
     leaning toward +y, which keeps the hand in front of the cabinet and the door's handle,
     as (yaw, lean); None if the block is too wide across x or no lean clears."""
-    v = m.view
     if _width_along(m, block, np.array([1.0, 0.0])) > GRASP_MAX_WIDTH:
         return None
-    yaw_now = float(v.target_euler()[2])
-    yaw = min((np.pi / 2 + k * np.pi for k in range(-3, 4)),
-              key=lambda y: abs(y - yaw_now) + 100.0 * (_wrist_overrun(m, y, turns) > 0))
-    p = v.block_pos(block)
+    yaw = _along_x_yaw(m, turns)
+    p = m.view.block_pos(block)
     lean = _cabinet_lean(m, yaw, p[1], p[0] - HAND_HALF_LENGTH, p[0] + HAND_HALF_LENGTH)
-    return None if lean is None else (float(yaw), lean)
+    return None if lean is None else (yaw, lean)
+
+
+def _along_x_yaw(m: Motion, turns: tuple[float, ...] = (0.0,)) -> float:
+    """The TCP yaw closing along x nearest the hand's, preferring one that keeps the wrist
+    (turned on by each of ``turns``) within its limits."""
+    yaw_now = float(m.view.target_euler()[2])
+    return float(min((np.pi / 2 + k * np.pi for k in range(-3, 4)),
+                     key=lambda y: abs(y - yaw_now) + 100.0 * (_wrist_overrun(m, y, turns) > 0)))
 
 
 def rake_forward(m: Motion, block: str, to_y: float = RAKE_TO_Y, floor: float = TABLE_TOP,
@@ -1112,9 +1117,7 @@ def stack(m: Motion) -> Actions:
     if not hand_clear(m, base, yaw):
         # close in front of the cabinet a top-down hand strikes the door or its handle: one
         # closing along x, leaning toward +y as far as keeps it off them (as a grasp there)
-        yaw_now = float(v.target_euler()[2])
-        yaw = min((np.pi / 2 + k * np.pi for k in range(-3, 4)),
-                  key=lambda y: abs(y - yaw_now) + 100.0 * (_wrist_overrun(m, y) > 0))
+        yaw = _along_x_yaw(m)
         lean = _cabinet_lean(m, yaw, p[1], p[0] - HAND_HALF_LENGTH, p[0] + HAND_HALF_LENGTH)
         rot = tilted_down(yaw, HAND_LEANS[-1] if lean is None else lean)
         off[1] -= STACK_LEAN_SHIFT
