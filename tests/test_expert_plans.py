@@ -2,7 +2,8 @@
 wall, the door's edge or deep in (raked forward), far out or lying across; drawer blocks under
 the desk edge, by a side wall or against the front wall; a part-way door in the way of a full
 hand; a block under the door's handle; the button in a push's way (and the slanted push toward
-the cabinet); a block raked out to be turned; a block stacked close in front of the door."""
+the cabinet); a block raked out to be turned; a block stacked close in front of the door; a
+block in a part-open drawer."""
 
 from __future__ import annotations
 
@@ -307,3 +308,17 @@ def test_a_block_is_stacked_with_a_leaning_hand_close_in_front_of_the_door():
     assert motion.view.held_block() == "pink_block" and motion.view.block_pos(base)[1] > -0.08
     assert not plans.hand_clear(motion, base, plans.grasp_yaws(motion, base))
     assert _run(env, "stack_block", seed=9)
+
+
+def test_a_block_in_a_part_open_drawer_is_lifted_after_the_drawer_is_opened_fully():
+    env = DeskEnv(scene="D", obs_mode="state", task="lift_pink_block_drawer")
+    env.reset(seed=0)
+    # as a just-finished open_drawer leaves it: 12.5 cm out, the block close under the desk edge
+    scene = env.sim.scene_obs().copy()
+    scene[DRAWER] -= 0.095
+    scene[block_slice("pink_block").start + 1] += 0.095
+    env.reset(options={"task": "lift_pink_block_drawer", "scene_obs": scene})
+    view = DeskView(env)
+    assert view.joint(DRAWER) < plans.DRAWER_FULL_OPEN
+    assert _run(env, "lift_pink_block_drawer")
+    assert view.joint(DRAWER) > plans.DRAWER_FULL_OPEN

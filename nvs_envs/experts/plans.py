@@ -64,6 +64,7 @@ SLIDE_MAX = 0.12  # m a block is pushed sideways over the drawer at most; furthe
 COMPARTMENT_LEAN_FROM = 0.2  # rad of reach lean beyond which compartments are reached leaning back
 COMPARTMENT_TILT = 0.5  # rad the fingers lean toward +y inside a compartment
 GRASP_LEANS = (0.0, 0.2, 0.3, 0.4, 0.5)  # rad toward +y tried, least first, for a grasp deep in a compartment
+DRAWER_FULL_OPEN = 0.19  # drawer joint below which a lift out of the drawer first opens it fully
 DRAWER_REACH_Y = -0.26  # drawer blocks behind this y are close under the desk edge
 DRAWER_LEAN = 0.45
 DRAWER_SLANTS = (0.0, -0.2, 0.2, -0.35, 0.35)  # rad off a block's sides a drawer grasp may close
@@ -536,6 +537,10 @@ def lift(m: Motion, block: str, where: str) -> Actions:
         yield from clear_compartment(m)
         yield from pick_from_compartment(m, block)
     else:
+        if where == "drawer" and m.view.joint(DRAWER) < DRAWER_FULL_OPEN:
+            # a drawer left part-open (open_drawer's task ends at its mark) holds the block close
+            # under the desk edge, and a hand reaching in pushes it shut: open it fully first
+            yield from drawer(m, +1)
         if where == "drawer" and _across_y_near_edge(m, block):
             # the hand, taking it across its short side, would reach under the desk edge: drag
             # it toward the drawer's front first
