@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from nvs_envs.rotations import euler_to_mat, euler_to_quat, mat_to_euler
+from nvs_envs.rotations import euler_to_mat, euler_to_quat, mat_to_euler, rotation_angle
 from nvs_envs.scene.robot import RobotSpec
 
 
@@ -101,9 +101,7 @@ class EndEffectorController:
         q = self._iterate(self.q_des.copy(), np.asarray(pos, float), euler_to_quat(np.asarray(euler, float)),
                           iterations)
         got, mat = self.fk(q)
-        want = euler_to_mat(np.asarray(euler, float))
-        angle = float(np.arccos(np.clip((np.trace(want.T @ mat) - 1.0) / 2.0, -1.0, 1.0)))
-        return float(np.linalg.norm(got - pos)), angle
+        return float(np.linalg.norm(got - pos)), rotation_angle(euler_to_mat(np.asarray(euler, float)).T @ mat)
 
     def _iterate(self, q: np.ndarray, target_pos: np.ndarray, target_quat: np.ndarray, iterations: int) -> np.ndarray:
         """Damped least-squares IK steps from joints ``q`` toward the target pose (with a pull

@@ -86,6 +86,7 @@ def place_blocks(variant: SceneVariant, rng: np.random.Generator, locations: dic
     boxes["drawer"] = drawer_box(variant)
     floor_z = {"table": SPAWN_Z, "slider_left": SPAWN_Z, "slider_right": SPAWN_Z, "drawer": DRAWER_FLOOR_Z + 0.02 - SINK}
     flat = [b for b in BLOCKS if locations[b] in boxes]
+    door = float(scene_obs[SLIDER])
     for _ in range(MAX_TRIES):
         pos = {}
         for b in flat:
@@ -96,7 +97,6 @@ def place_blocks(variant: SceneVariant, rng: np.random.Generator, locations: dic
             for i, a in enumerate(flat) for b in flat[i + 1:]
         ):
             yaw = {b: rng.uniform(*yaw_range) for b in flat}
-            door = float(scene_obs[SLIDER])
             if all(_clear_of_cabinet(variant, door, locations[b], pos[b], _footprint_half(variant, b, yaw[b]))
                    for b in flat):
                 break
@@ -115,7 +115,7 @@ def place_blocks(variant: SceneVariant, rng: np.random.Generator, locations: dic
             pose = [rng.uniform(x0 + 0.03, x1 - 0.03), rng.uniform(y0, y1), SPAWN_Z, 0, 0, rng.uniform(*yaw_range)]
             xy = np.array(pose[:2])
             if all(np.linalg.norm(xy - pos[b]) > radius + _radius(variant, b) + 0.005 for b in table) \
-                    and _clear_of_cabinet(variant, float(scene_obs[SLIDER]), "table", xy, np.array([radius, radius])):
+                    and _clear_of_cabinet(variant, door, "table", xy, np.array([radius, radius])):
                 break
         else:
             raise RuntimeError(f"no collision-free stack placement found for {locations}")

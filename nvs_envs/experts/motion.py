@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nvs_envs.experts.view import DeskView
-from nvs_envs.rotations import euler_to_mat, mat_to_euler, wrap_angle
+from nvs_envs.rotations import euler_to_mat, mat_to_euler, rotation_angle, wrap_angle
 from nvs_envs.scene.robot import RobotSpec
 from nvs_envs.scene.variants import BLOCKS
 
@@ -297,5 +297,5 @@ def _rest_error(view: DeskView) -> float:
 
 
 def _angle(a: np.ndarray, b: np.ndarray) -> float:
-    cos = (np.trace(a.T @ b) - 1.0) / 2.0
-    return float(np.arccos(np.clip(cos, -1.0, 1.0)))
+    """The angle (rad) of the rotation from ``a`` to ``b``."""
+    return rotation_angle(a.T @ b)

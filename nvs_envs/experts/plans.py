@@ -49,9 +49,9 @@ HANDLE_HALF_WIDTH = 0.008  # m: the door handle's bar, half its width along x
 ROTATE_LIFT = 0.06  # m a block is lifted to be turned
 ROTATE_HANDLE_RISE = 0.02  # m more it is lifted there: the hand's body then passes over the handle's top
 ROTATE_MAX_TRAVEL = 0.08  # m a block to be turned may be raked out (the task fails one moved 0.1 m)
+ROTATE_AWAY = 0.07  # m a block taken close in front of the cabinet is carried out from it to be turned
 STACK_LEAN_SHIFT = 0.012  # m toward the robot a leaning hand sets a block down on another: tilted with
 # the hand, the block reaches further back, and set down centred it would come to rest against the door
-ROTATE_AWAY = 0.07  # m a block taken close in front of the cabinet is carried out from it to be turned
 FINGER_SPAN = 0.048  # m from the grasp point to each open finger
 FINGER_RADIUS = 0.015
 FINGER_HALF_THICKNESS = 0.011  # m: an open finger, half its extent along the closing axis
@@ -787,13 +787,13 @@ def _within_reach(m: Motion, rot: np.ndarray, tcp: np.ndarray) -> bool:
 
 def _deep_rake_pose(m: Motion, block: str) -> tuple[np.ndarray, np.ndarray] | None:
     """For a compartment block that neither a hand closing along x (near a wall, or too wide)
-    nor the slanted pinch (lying too deep) takes: a hand lying along y, its closed fingertips leaning toward +y down
-    behind the block's back face (4 mm from it, or less where the back wall leaves less room),
-    from which pulling toward -y drags the block forward, as (rotation, TCP position). The hand
-    leans as little as keeps its back end off the back wall and the top plate, its front end
-    off the floor and its sides off the walls; None where no lean fits, or where the
-    fingertips find no room behind the block (they would come down on its top and tip it over
-    as they pull, and it falls back)."""
+    nor the slanted pinch (lying too deep) takes: a hand lying along y, its closed fingertips
+    leaning toward +y down behind the block's back face (4 mm from it, or less where the back
+    wall leaves less room), from which pulling toward -y drags the block forward, as
+    (rotation, TCP position). The hand leans as little as keeps its back end off the back wall
+    and the top plate, its front end off the floor and its sides off the walls; None where no
+    lean fits, or where the fingertips find no room behind the block (they would come down
+    on its top and tip it over as they pull, and it falls back)."""
     v = m.view
     p = v.block_pos(block)
     back, top = p[1] + _half_extent(m, block, 1), p[2] + v.block_half_size(block)[2]
