@@ -322,3 +322,36 @@ def test_a_block_in_a_part_open_drawer_is_lifted_after_the_drawer_is_opened_full
     assert view.joint(DRAWER) < plans.DRAWER_FULL_OPEN
     assert _run(env, "lift_pink_block_drawer")
     assert view.joint(DRAWER) > plans.DRAWER_FULL_OPEN
+
+
+def test_a_long_block_turned_against_the_back_wall_is_dragged_out_by_its_front_end_and_lifted():
+    env = DeskEnv(scene="D", obs_mode="state", task="lift_pink_block_slider")  # pink: the long block in D
+    # turned 26 deg, 10.5 cm in: one back corner all but touches the back wall, so no rake
+    # behind its middle, no grasp closing along x and no slanted pinch fits
+    _start(env, "lift_pink_block_slider", 0, "pink_block", -0.30, 0.105, 0.45, slider=0.0)
+    view = DeskView(env)
+    motion = make_expert("lift_pink_block_slider", env).motion
+    assert not plans._straddled(motion, "pink_block")
+    assert plans._slanted_compartment_grasp(motion, "pink_block") is None
+    assert plans._deep_rake_pose(motion, "pink_block") is None
+    _, tcp = plans._drag_out_pose(motion, "pink_block")
+    assert tcp[0] < view.block_pos("pink_block")[0] - 0.02  # behind its front (left) end
+    ys: list[float] = []
+    assert _run(env, "lift_pink_block_slider", watch=lambda: ys.append(float(view.block_pos("pink_block")[1])))
+    assert min(ys) < plans.SHELF_FRONT_Y - 0.05  # it was dragged out onto the work surface first
+
+
+def test_a_slanted_pinch_never_lands_an_open_finger_on_the_block():
+    env = DeskEnv(scene="D", obs_mode="state", task="lift_pink_block_slider")
+    # the long block along y (turned 2 deg off it), 8 cm from the divider: a hand closing
+    # along x fits the compartment only 2.5 cm off its middle, where a finger comes down on it
+    divider = env.sim.variant.slider_x
+    _start(env, "lift_pink_block_slider", 0, "pink_block", divider - 0.082, 0.113, 1.6, slider=0.0)
+    motion = make_expert("lift_pink_block_slider", env).motion
+    p = DeskView(env).block_pos("pink_block")
+    rot = top_down(np.pi / 2)  # closing along x
+    low = np.array([p[0], p[1], p[2]])
+    assert not plans._open_finger_on(motion, "pink_block", rot, low)  # 4 cm wide: the fingers pass beside it
+    assert plans._open_finger_on(motion, "pink_block", rot, low - [0.025, 0.0, 0.0])
+    assert not plans._open_finger_on(motion, "pink_block", rot, low + [0.025, 0.0, 0.06])  # above its top
+    assert plans._slanted_compartment_grasp(motion, "pink_block") is None

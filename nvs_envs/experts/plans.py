@@ -771,9 +771,32 @@ def _slanted_compartment_grasp(m: Motion, block: str) -> tuple[np.ndarray, np.nd
         x = float(np.clip(tcp[0], x_lo, x_hi))
         if x_lo <= x_hi and abs(x - tcp[0]) <= max(0.0, _half_extent(m, block, 0) - SLANT_PINCH_OVERLAP):
             tcp[0] = x
-            if _off_cabinet(m, rot, tcp) and (reach or _within_reach(m, rot, tcp)):
+            if _off_cabinet(m, rot, tcp) and (reach or _within_reach(m, rot, tcp)) \
+                    and not _open_finger_on(m, block, rot, tcp):
                 return rot, tcp, reach
     return None
+
+
+def _open_finger_on(m: Motion, block: str, rot: np.ndarray, tcp: np.ndarray) -> bool:
+    """Whether an open finger of the hand at ``tcp`` turned ``rot`` would come down on the
+    block's top: its tip below the top and over the block's footprint (a hand standing off
+    the block along a level closing axis, e.g. clipped to a wall, lands a finger on it)."""
+    v = m.view
+    p, yaw = v.block_pos(block), v.block_yaw(block)
+    hx, hy, hz = v.block_half_size(block)
+    c, s = np.cos(yaw), np.sin(yaw)
+    grid = np.linspace(-1.0, 1.0, 5)
+    for side in (-1, 1):
+        tip = tcp + rot @ [0.0, side * FINGER_SPAN, 0.006]
+        if tip[2] > p[2] + hz:
+            continue
+        # the finger's footprint: FINGER_HALF_THICKNESS along the closing axis, FINGER_HALF_WIDTH across
+        pts = np.array([tip + rot @ [a * FINGER_HALF_WIDTH, b * FINGER_HALF_THICKNESS, 0.0]
+                        for a in grid for b in grid])[:, :2] - p[:2]
+        local = pts @ np.array([[c, -s], [s, c]])
+        if ((np.abs(local[:, 0]) < hx) & (np.abs(local[:, 1]) < hy)).any():
+            return True
+    return False
 
 
 def _within_reach(m: Motion, rot: np.ndarray, tcp: np.ndarray) -> bool:
@@ -820,6 +843,78 @@ def _deep_rake_pose(m: Motion, block: str) -> tuple[np.ndarray, np.ndarray] | No
     return None
 
 
+def _back_edge(m: Motion, block: str, x: float, half_width: float = FINGER_HALF_WIDTH) -> float | None:
+    """The largest y of the block's footprint within ``half_width`` of ``x`` along x (None: none there)."""
+    v = m.view
+    hx, hy, _ = v.block_half_size(block)
+    yaw, c = v.block_yaw(block), v.block_pos(block)
+    a, b = np.meshgrid(np.linspace(-hx, hx, 41), np.linspace(-hy, hy, 21))
+    px = c[0] + a * np.cos(yaw) - b * np.sin(yaw)
+    py = c[1] + a * np.sin(yaw) + b * np.cos(yaw)
+    on = np.abs(px - x) < half_width
+    return float(py[on].max()) if on.any() else None
+
+
+def _drag_out_pose(m: Motion, block: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """Like :func:`_deep_rake_pose`, but the fingertips may come down behind any part of the
+    block's back edge that leaves them room (a turned long block's front end, whose back
+    corner touches the back wall), nearest its middle first."""
+    v = m.view
+    p = v.block_pos(block)
+    top = p[2] + v.block_half_size(block)[2]
+    lo, hi = _open_span(m)
+    span = _footprint_x(m, block, p[1])
+    xs = sorted(np.linspace(p[0] - _half_extent(m, block, 0) + 0.008, p[0] + _half_extent(m, block, 0) - 0.008, 17),
+                key=lambda x: abs(x - p[0]))
+    for z, lean, yaw in product((top + DRAG_OUT_Z, top + DEEP_RAKE_Z), DEEP_RAKE_LEANS, (0.0, np.pi)):
+        rot = tilted_down(yaw, lean)
+        hand, tips = _hand_corners(rot), np.vstack([_box_corners(box, rot) for box in CLOSED_TIPS])
+        below = z + tips[:, 2] < top - 0.004
+        sides = z + hand[:, 2] < CABINET_TOP[0] + 0.01
+        x_lo, x_hi = lo + 0.004 - hand[sides, 0].min(), hi - 0.004 - hand[sides, 0].max()
+        if x_lo > x_hi or span is None:
+            continue
+        for x in xs:
+            if not x_lo <= x <= x_hi:
+                continue
+            back = _back_edge(m, block, float(x))
+            if back is None:
+                continue
+            y = min(back + 0.004 - tips[below, 1].min(), COMPARTMENT_BACK_WALL_Y - 0.004 - tips[:, 1].max())
+            if y + tips[below, 1].min() < back:
+                continue
+            tcp = np.array([float(x), y, z])
+            if (z + hand[:, 2]).min() > SHELF_TOP + 0.003 and _off_cabinet(m, rot, tcp) \
+                    and _off_cabinet(m, rot, tcp + [0.0, 0.0, 0.04]) and _within_reach(m, rot, tcp) \
+                    and _within_reach(m, rot, np.array([x, COMPARTMENT_FRONT_Y, SAFE_Z])):
+                return rot, tcp
+    return None
+
+
+DRAG_OUT_Z = -0.008  # m above a block's top the dragging hand comes down to where it fits: the fingertips then engage more of its back
+DRAG_OUT_YS = (-0.12, -0.07, -0.03)  # block y a drag out of a compartment brings it to, out on the work surface, farthest first
+
+
+def drag_out_of_compartment(m: Motion, block: str, rot: np.ndarray, tcp: np.ndarray) -> Actions:
+    """Pull a block lying deep in a compartment out onto the work surface from behind (see
+    :func:`_drag_out_pose`), until it lies at one of DRAG_OUT_YS, and let it settle."""
+    v = m.view
+    yield from m.grip(close=True)
+    yield from m.move(m.jitter([tcp[0], COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01, exact=True)
+    yield from _reach_in(m, tcp[0], tcp[1], rot, exact=True)
+    yield from m.move(tcp, rot, speed=m.config.fine_speed, max_steps=30, tol=0.004, exact=True, until=_stalled(m))
+    p = v.block_pos(block)
+    # as far out as the arm reaches with the hand leaning so (far along x, it does not reach
+    # as near the robot)
+    for out in DRAG_OUT_YS:
+        end = np.array([tcp[0], tcp[1] - p[1] + out - 0.04, tcp[2] - DEEP_RAKE_PRESS])
+        if _within_reach(m, rot, end + [0.0, 0.0, DEEP_RAKE_PRESS]):
+            break
+    yield from m.push(end, rot, max_steps=120, exact=True, until=lambda: v.block_pos(block)[1] < out)
+    yield from m.move(v.tcp_pos() + [0.0, 0.0, 0.06], rot, max_steps=30, tol=0.01, exact=True)
+    yield from m.hold(6)
+
+
 def rake_out_of_compartment(m: Motion, block: str, rot: np.ndarray, tcp: np.ndarray) -> Actions:
     """Pull a block lying deep in a compartment forward from behind (see :func:`_deep_rake_pose`),
     slanting away from the wall, until it lies at DEEP_RAKE_TO_Y, where the slanted pinch or
@@ -852,6 +947,19 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
     # along x (which may shove it deeper in) where the slanted pinch takes it as it lies
     wide = _width_along(m, block, np.array([1.0, 0.0])) > GRASP_MAX_WIDTH
     slanted = _slanted_compartment_grasp(m, block) if wide else None
+    if wide and slanted is None and not _straddled(m, block) and v.block_pos(block)[1] > DEEP_RAKE_FROM_Y:
+        # neither grasp fits and it lies deep: drag it out onto the work surface first
+        for _ in range(2):
+            deep = _drag_out_pose(m, block)
+            if deep is None:
+                break
+            y0 = v.block_pos(block)[1]
+            yield from drag_out_of_compartment(m, block, *deep)
+            if v.block_pos(block)[1] < SHELF_FRONT_Y:
+                yield from pick(m, block, lift=0.1)
+                return
+            if y0 - v.block_pos(block)[1] < 0.01:
+                break
     if slanted is None:
         yield from centre_in_compartment(m, block)
         slanted = _slanted_compartment_grasp(m, block)
