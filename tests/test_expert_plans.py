@@ -14,6 +14,7 @@ from nvs_envs.envs.desk_env import DeskEnv
 from nvs_envs.experts import DeskView, make_expert
 from nvs_envs.experts import plans
 from nvs_envs.experts.motion import top_down
+from nvs_envs.scene.builder import TABLE_HALF_X
 from nvs_envs.state import DRAWER, SLIDER, block_slice
 
 
@@ -355,3 +356,20 @@ def test_a_slanted_pinch_never_lands_an_open_finger_on_the_block():
     assert plans._open_finger_on(motion, "pink_block", rot, low - [0.025, 0.0, 0.0])
     assert not plans._open_finger_on(motion, "pink_block", rot, low + [0.025, 0.0, 0.06])  # above its top
     assert plans._slanted_compartment_grasp(motion, "pink_block") is None
+
+
+def test_a_push_toward_the_desk_edge_with_little_room_past_the_mark_keeps_the_block_on_the_desk():
+    env = DeskEnv(scene="B", obs_mode="state", task="push_blue_block_left")  # blue: the long block in B
+    # 11 cm from the desk's left edge: a flick would slide it off, past the 10 cm mark
+    _start(env, "push_blue_block_left", 0, "blue_block", -0.33, -0.08, 0.3)
+    view = DeskView(env)
+    expert = make_expert("push_blue_block_left", env, np.random.default_rng(0))
+    done = None
+    for t in range(EP_LEN):
+        *_, info = env.step(expert.act())
+        done = t if done is None and info["is_success"] else done
+        if done is not None and t > done + 20:  # the hand stopped and drew back
+            break
+    assert done is not None
+    p = view.block_pos("blue_block")
+    assert p[2] > plans.TABLE_TOP and p[0] > -TABLE_HALF_X  # still on the desk

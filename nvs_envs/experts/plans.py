@@ -16,7 +16,7 @@ from nvs_envs.experts.motion import (
     SAFE_Z, Actions, Motion, facing_forward, lean_out, reach_lean, tilted_down, top_down,
 )
 from nvs_envs.envs.reset import COMPARTMENT_BACK_WALL_Y, DRAWER_FLOOR_Z
-from nvs_envs.scene.builder import CABINET_TOP, TABLE_FRONT_Y, TABLE_Z
+from nvs_envs.scene.builder import CABINET_TOP, TABLE_FRONT_Y, TABLE_HALF_X, TABLE_Z
 from nvs_envs.scene.variants import BLOCKS
 from nvs_envs.sim import CONTROL_HZ
 from nvs_envs.state import DRAWER, SLIDER
@@ -112,6 +112,8 @@ FLICK_SLIDE = 0.8 * 0.051  # m a block slides on alone per (m/s)^2 of speed: 0.8
 FLICK_MIN_STEP = 0.002  # m per step below which the block is not being pushed along
 FLICK_PAD = 0.002  # m: a step more would take the block this close to the mark: brake
 FLICK_TRIES = 5
+FLICK_EDGE_ROOM = 0.04  # m of travel past the mark short of which a push is not flicked: the block would slide off the desk
+EDGE_KEEP = 0.004  # m a pushed block's middle keeps inside the desk's side edge
 FLICK_HELD_UP = 0.005  # m: a flick moving the block less (or under half the way left) is held up
 FLICK_RUN_UP = 0.04  # m behind the block a retried flick starts from
 
@@ -1062,7 +1064,12 @@ def push(m: Motion, block: str, sign: int) -> Actions:
         return sign * float(v.block_pos(block)[0] - start_x)
 
     yield from m.push([back + sign * 0.16, p[1] + k * 0.16, z], rot, max_steps=80, until=lambda: moved() > FLICK_FROM)
-    for attempt in range(FLICK_TRIES):
+    # room to the desk's side edge that the block's middle may travel and stay on it: with
+    # little to spare past the mark a flick slides it off, so it is pushed on steadily (with
+    # none, it goes over the edge either way and the flick at least carries it past the mark)
+    room = TABLE_HALF_X - EDGE_KEEP - sign * start_x
+    steady = PUSH_MIN_DX < room < PUSH_MIN_DX + FLICK_EDGE_ROOM
+    for attempt in range(0 if steady else FLICK_TRIES):
         if moved() > PUSH_MIN_DX or moved() < FLICK_FROM - 0.01:  # done, or lost (planned afresh)
             break
         if v.snapshot().contacts[block] - {"robot", "table"}:
@@ -1084,8 +1091,12 @@ def push(m: Motion, block: str, sign: int) -> Actions:
             break  # held up (against something): push on steadily instead
     if FLICK_FROM - 0.01 < moved() < PUSH_MIN_DX:
         y = v.block_pos(block)[1]
+        past = float(np.clip((room - PUSH_MIN_DX) / 2, 0.001, 0.015))  # short of the edge
         yield from m.push([v.tcp_pos()[0] + sign * 0.1, y + k * 0.1, z], rot, max_steps=80,
-                          until=lambda: moved() > PUSH_MIN_DX + 0.015)
+                          speed=m.config.fine_speed * (0.5 if steady else 1.0), until=lambda: moved() > PUSH_MIN_DX + past)
+        if steady:  # stop the hand at once: the target it was chasing lies ahead
+            yield from m.brake(ahead)
+            yield from m.hold(4)
     yield from m.move(v.tcp_pos() + [-sign * 0.02, 0.0, 0.1], rot, max_steps=30, tol=0.015)
 
 

@@ -31,6 +31,7 @@ STATIC_CAMERA = {
 
 TABLE_Z = 0.44
 TABLE_FRONT_Y = -0.18  # the work surface's front edge (the drawer opens out below it)
+TABLE_HALF_X = 0.44  # the work surface's side edges lie at x = -+ this
 CABINET_TOP = (0.612, 0.628)
 
 
@@ -46,12 +47,12 @@ def _box(body: mujoco.MjsBody, name: str, lo: tuple[float, float, float], hi: tu
 def _static_desk(desk: mujoco.MjsBody, v: SceneVariant) -> None:
     """Work surface, shelf, cabinet and frame boxes for variant ``v``."""
     z0, z1 = 0.40, TABLE_Z
-    _box(desk, "table_top", (-0.44, TABLE_FRONT_Y, z0), (0.44, 0.02, z1))
+    _box(desk, "table_top", (-TABLE_HALF_X, TABLE_FRONT_Y, z0), (TABLE_HALF_X, 0.02, z1))
     sx = v.shelf_x
     _box(desk, "shelf_plank", (sx - 0.26, 0.02, 0.42), (sx + 0.26, 0.16, z1))
     _box(desk, "cabinet_under_shelf", (sx - 0.26, 0.02, z0), (sx + 0.26, 0.16, 0.42))
-    _box(desk, "cabinet_back_l", (-0.44, 0.02, z0), (sx - 0.26, 0.18, z1))
-    _box(desk, "cabinet_back_r", (sx + 0.26, 0.02, z0), (0.44, 0.18, z1))
+    _box(desk, "cabinet_back_l", (-TABLE_HALF_X, 0.02, z0), (sx - 0.26, 0.18, z1))
+    _box(desk, "cabinet_back_r", (sx + 0.26, 0.02, z0), (TABLE_HALF_X, 0.18, z1))
     _box(desk, "cabinet_back_strip", (sx - 0.26, 0.16, z0), (sx + 0.26, 0.18, z1))
     # compartments: left [x0 - travel, x0], right [x0, x0 + travel]
     x0, t = v.slider_x, v.slider_travel
@@ -62,10 +63,10 @@ def _static_desk(desk: mujoco.MjsBody, v: SceneVariant) -> None:
     _box(desk, "cabinet_wall_back", (x0 - t, 0.16, z1), (x0 + t, 0.18, top))
     # The top plate is shallow over the compartments so that a hand can reach in from above.
     _box(desk, "cabinet_top", (x0 - t - 0.02, 0.15, top), (x0 + t + 0.02, 0.18, CABINET_TOP[1]))
-    _box(desk, "cabinet_top_l", (-0.44, 0.11, top), (x0 - t - 0.02, 0.18, CABINET_TOP[1]))
-    _box(desk, "cabinet_top_r", (x0 + t + 0.02, 0.11, top), (0.44, 0.18, CABINET_TOP[1]))
-    _box(desk, "cabinet_post_l", (-0.44, 0.11, z1), (-0.42, 0.18, top))
-    _box(desk, "cabinet_post_r", (0.42, 0.11, z1), (0.44, 0.18, top))
+    _box(desk, "cabinet_top_l", (-TABLE_HALF_X, 0.11, top), (x0 - t - 0.02, 0.18, CABINET_TOP[1]))
+    _box(desk, "cabinet_top_r", (x0 + t + 0.02, 0.11, top), (TABLE_HALF_X, 0.18, CABINET_TOP[1]))
+    _box(desk, "cabinet_post_l", (-TABLE_HALF_X, 0.11, z1), (-0.42, 0.18, top))
+    _box(desk, "cabinet_post_r", (0.42, 0.11, z1), (TABLE_HALF_X, 0.18, top))
     for i, (lx, ly) in enumerate([(-0.42, -0.16), (0.42, -0.16), (-0.42, 0.16), (0.42, 0.16)]):
         _box(desk, f"desk_leg{i}", (lx - 0.02, ly - 0.02, 0.0), (lx + 0.02, ly + 0.02, z0))
     dx = v.drawer_x
@@ -73,8 +74,8 @@ def _static_desk(desk: mujoco.MjsBody, v: SceneVariant) -> None:
     _box(desk, "desk_drawer_side_l", (dx - 0.234, -0.17, 0.255), (dx - 0.222, 0.18, z0))
     _box(desk, "desk_drawer_side_r", (dx + 0.222, -0.17, 0.255), (dx + 0.234, 0.18, z0))
     _box(desk, "desk_drawer_back", (dx - 0.234, 0.17, 0.255), (dx + 0.234, 0.18, z0))
-    _box(desk, "desk_apron_l", (-0.44, TABLE_FRONT_Y, 0.30), (dx - 0.234, -0.16, z0))
-    _box(desk, "desk_apron_r", (dx + 0.234, TABLE_FRONT_Y, 0.30), (0.44, -0.16, z0))
+    _box(desk, "desk_apron_l", (-TABLE_HALF_X, TABLE_FRONT_Y, 0.30), (dx - 0.234, -0.16, z0))
+    _box(desk, "desk_apron_r", (dx + 0.234, TABLE_FRONT_Y, 0.30), (TABLE_HALF_X, -0.16, z0))
 
 
 _BOX_FACES = [  # (normal axis, sign) of the six faces
