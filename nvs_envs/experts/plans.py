@@ -416,12 +416,14 @@ def nudge_away(m: Motion, other: str, block: str, yaw: float) -> Actions:
 
 
 def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0.0,), tries: int = 3,
-         lean: float = 0.0, travel: float = np.inf, upright: bool = False) -> Generator[np.ndarray, None, bool]:
+         lean: float = 0.0, travel: float = np.inf, upright: bool = False,
+         rake: bool = True) -> Generator[np.ndarray, None, bool]:
     """Top-down grasp of ``block`` and a lift of ``lift`` m, retried if the block slipped
     away; a block lying close in front of the cabinet, where a top-down hand would strike it
-    or the door's handle, is taken with the fingers leaning toward +y or, too wide for that,
-    raked forward (at most ``travel`` m from where the task found it; ``upright``: kept
-    from tipping, see :func:`rake_forward`). ``lean`` tilts the fingers toward +y (the hand
+    or the door's handle, is raked forward where the fingertips find room behind it (at most
+    ``travel`` m from where the task found it; ``upright``: kept from tipping, see
+    :func:`rake_forward`), else taken with the fingers leaning toward +y; not ``rake``: the
+    leaning grasp first, the rake only where that does not fit. ``lean`` tilts the fingers toward +y (the hand
     toward the robot), e.g. under the desk edge. Returns whether it took the block leaning
     in front of the cabinet."""
     v = m.view
@@ -431,7 +433,7 @@ def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0
         if not hand_clear(m, block, yaw) and CABINET_NEAR_Y < v.block_pos(block)[1] < 0.0 \
                 and v.block_pos(block)[2] < TABLE_TOP + 0.1:
             # a stacked block cannot be raked, nor one the handle leaves no room behind
-            leaned = None if on_table and _rake_room(m, block) else _cabinet_grasp(m, block, turns)
+            leaned = None if on_table and rake and _rake_room(m, block) else _cabinet_grasp(m, block, turns)
             if leaned is not None:
                 yaw, tilt = leaned
             elif on_table:
@@ -958,7 +960,8 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
             y0 = v.block_pos(block)[1]
             yield from drag_out_of_compartment(m, block, *deep)
             if v.block_pos(block)[1] < SHELF_FRONT_Y:
-                yield from pick(m, block, lift=0.1)
+                # out in front of the cabinet: a leaning grasp there is quicker than a rake
+                yield from pick(m, block, lift=0.1, rake=False)
                 return
             if y0 - v.block_pos(block)[1] < 0.01:
                 break
