@@ -373,3 +373,17 @@ def test_a_push_toward_the_desk_edge_with_little_room_past_the_mark_keeps_the_bl
     assert done is not None
     p = view.block_pos("blue_block")
     assert p[2] > plans.TABLE_TOP and p[0] > -TABLE_HALF_X  # still on the desk
+
+
+def test_the_long_block_along_y_by_the_divider_is_dragged_out_and_lifted():
+    env = DeskEnv(scene="D", obs_mode="state", task="lift_pink_block_slider")
+    # along y 6.5 cm from the divider: no room to push it along x, no grasp closing along x
+    # fits around it and none closes across its 8 cm length
+    _start(env, "lift_pink_block_slider", 0, "pink_block", env.sim.variant.slider_x - 0.065, 0.058, 1.75, slider=0.0)
+    view = DeskView(env)
+    motion = make_expert("lift_pink_block_slider", env).motion
+    assert not plans._straddled(motion, "pink_block")
+    assert plans._slanted_compartment_grasp(motion, "pink_block") is None
+    ys: list[float] = []
+    assert _run(env, "lift_pink_block_slider", watch=lambda: ys.append(float(view.block_pos("pink_block")[1])))
+    assert min(ys) < plans.SHELF_FRONT_Y - 0.05  # taken out on the work surface

@@ -68,6 +68,7 @@ DRAWER_FULL_OPEN = 0.19  # drawer joint below which a lift out of the drawer fir
 DRAWER_REACH_Y = -0.26  # drawer blocks behind this y are close under the desk edge
 DRAWER_LEAN = 0.45
 DRAWER_SLANTS = (0.0, -0.2, 0.2, -0.35, 0.35)  # rad off a block's sides a drawer grasp may close
+LONG_BLOCK = 0.065  # m of length beyond which a block is the long one (8 cm): no grasp along its length has room to spare
 GRASP_MAX_WIDTH = 0.072  # m of block the open fingers (8.2 cm apart) close across
 LONG_GRASP_MAX = 0.081  # m of block length the open fingers straddle with no room to spare
 LONG_GRASP_COST = 4.0  # cost of such a grasp: below that of fingers landing on the drawer's walls
@@ -144,7 +145,7 @@ def grasp_yaws(m: Motion, block: str, turns: tuple[float, ...] = (0.0,)) -> floa
     """
     v = m.view
     heading = v.block_yaw(block)
-    fits_long = 2 * v.block_half_size(block)[0] < 0.065
+    fits_long = 2 * v.block_half_size(block)[0] < LONG_BLOCK
     step = np.pi / 2 if fits_long else np.pi
     yaw_now = float(v.target_euler()[2])
     here = v.block_pos(block)
@@ -561,7 +562,7 @@ def _across_y_near_edge(m: Motion, block: str) -> bool:
     along y, and a hand closing along y over it would reach the desk edge."""
     v = m.view
     yaw, p = v.block_yaw(block), v.block_pos(block)
-    only_short = 2 * v.block_half_size(block)[0] >= 0.065
+    only_short = 2 * v.block_half_size(block)[0] >= LONG_BLOCK
     return only_short and abs(np.cos(yaw)) > abs(np.sin(yaw)) and DRAWER_CLEAR_Y < p[1] <= DRAWER_REACH_Y
 
 
@@ -938,12 +939,34 @@ def rake_out_of_compartment(m: Motion, block: str, rot: np.ndarray, tcp: np.ndar
     yield from m.hold(8)
 
 
+def _drag_out_and_pick(m: Motion, block: str) -> Generator[np.ndarray, None, bool]:
+    """Drag a compartment block out onto the work surface (a second pull where the first
+    left it short but moved it) and take it there; False where no pull fits, or it is still
+    in the compartment."""
+    v = m.view
+    for _ in range(2):
+        pose = _drag_out_pose(m, block)
+        if pose is None:
+            return False
+        y0 = v.block_pos(block)[1]
+        yield from drag_out_of_compartment(m, block, *pose)
+        if v.block_pos(block)[1] < SHELF_FRONT_Y:
+            # out in front of the cabinet: a leaning grasp there is quicker than a rake
+            yield from pick(m, block, lift=0.1, rake=False)
+            return True
+        if y0 - v.block_pos(block)[1] < 0.01:
+            return False
+    return False
+
+
 def pick_from_compartment(m: Motion, block: str) -> Actions:
     """Grasp a block in a slider compartment with the fingers straddling it along x (the hand
     fits the compartment only that way), first pushed along x if it lies too near a wall:
     down in front of it and in at grasp height, or, with a table block in front, down into
     the compartment from above; close, rise 4 cm under the cabinet top and back out. A block
-    that neither this nor the slanted pinch takes, lying deep, is first raked forward."""
+    that neither this nor the slanted pinch takes is dragged out onto the work surface and
+    taken there if it is the long one (wide across x and deep, before it is pushed along x)
+    and, lying deep, raked forward first if not."""
     v = m.view
     yaw_now = float(v.target_euler()[2])
     yaw = min((np.pi / 2, -np.pi / 2, 3 * np.pi / 2), key=lambda y: abs(y - yaw_now) + 10.0 * (_wrist_overrun(m, y) > 0))
@@ -953,21 +976,16 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
     slanted = _slanted_compartment_grasp(m, block) if wide else None
     if wide and slanted is None and not _straddled(m, block) and v.block_pos(block)[1] > DEEP_RAKE_FROM_Y:
         # neither grasp fits and it lies deep: drag it out onto the work surface first
-        for _ in range(2):
-            deep = _drag_out_pose(m, block)
-            if deep is None:
-                break
-            y0 = v.block_pos(block)[1]
-            yield from drag_out_of_compartment(m, block, *deep)
-            if v.block_pos(block)[1] < SHELF_FRONT_Y:
-                # out in front of the cabinet: a leaning grasp there is quicker than a rake
-                yield from pick(m, block, lift=0.1, rake=False)
-                return
-            if y0 - v.block_pos(block)[1] < 0.01:
-                break
+        if (yield from _drag_out_and_pick(m, block)):
+            return
     if slanted is None:
         yield from centre_in_compartment(m, block)
         slanted = _slanted_compartment_grasp(m, block)
+    long = 2 * v.block_half_size(block)[0] > LONG_BLOCK
+    if slanted is None and not _straddled(m, block) and long:
+        # a long block that neither grasp takes where it lies: out onto the work surface
+        if (yield from _drag_out_and_pick(m, block)):
+            return
     if slanted is None and not _straddled(m, block) and v.block_pos(block)[1] > DEEP_RAKE_FROM_Y:
         # neither grasp fits and it lies deep: rake it forward first
         deep = _deep_rake_pose(m, block)
