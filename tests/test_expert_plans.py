@@ -335,7 +335,7 @@ def test_a_long_block_turned_against_the_back_wall_is_dragged_out_by_its_front_e
     assert not plans._straddled(motion, "pink_block")
     assert plans._slanted_compartment_grasp(motion, "pink_block") is None
     assert plans._deep_rake_pose(motion, "pink_block") is None
-    _, tcp = plans._drag_out_pose(motion, "pink_block")
+    _, tcp = plans._deep_rake_pose(motion, "pink_block", anywhere=True)
     assert tcp[0] < view.block_pos("pink_block")[0] - 0.02  # behind its front (left) end
     ys: list[float] = []
     assert _run(env, "lift_pink_block_slider", watch=lambda: ys.append(float(view.block_pos("pink_block")[1])))

@@ -813,7 +813,7 @@ def _within_reach(m: Motion, rot: np.ndarray, tcp: np.ndarray) -> bool:
     return True
 
 
-def _deep_rake_pose(m: Motion, block: str) -> tuple[np.ndarray, np.ndarray] | None:
+def _deep_rake_pose(m: Motion, block: str, anywhere: bool = False) -> tuple[np.ndarray, np.ndarray] | None:
     """For a compartment block that neither a hand closing along x (near a wall, or too wide)
     nor the slanted pinch (lying too deep) takes: a hand lying along y, its closed fingertips
     leaning toward +y down behind the block's back face (4 mm from it, or less where the back
@@ -821,30 +821,49 @@ def _deep_rake_pose(m: Motion, block: str) -> tuple[np.ndarray, np.ndarray] | No
     (rotation, TCP position). The hand leans as little as keeps its back end off the back wall
     and the top plate, its front end off the floor and its sides off the walls; None where no
     lean fits, or where the fingertips find no room behind the block (they would come down
-    on its top and tip it over as they pull, and it falls back)."""
+    on its top and tip it over as they pull, and it falls back).
+
+    ``anywhere`` (a drag out of the compartment, :func:`drag_out_of_compartment`): the
+    fingertips may come down behind any part of the back edge that leaves them room (a turned
+    long block's front end, whose back corner touches the back wall), nearest its middle
+    first, and reach DRAG_OUT_Z down past its top where they fit; the arm must reach the pose
+    as it is. Else behind the whole back face, over the block's middle as near as the walls let."""
     v = m.view
     p = v.block_pos(block)
-    back, top = p[1] + _half_extent(m, block, 1), p[2] + v.block_half_size(block)[2]
+    whole, top = p[1] + _half_extent(m, block, 1), p[2] + v.block_half_size(block)[2]
     lo, hi = _open_span(m)
-    z = top + DEEP_RAKE_Z
-    for lean, yaw in product(DEEP_RAKE_LEANS, (0.0, np.pi)):
+    span = _footprint_x(m, block, whole - 0.008)
+    if span is None:
+        return None
+    half_x = _half_extent(m, block, 0)
+    # where along x the fingertips may come down, nearest the block's middle first (None: over it, as the walls let)
+    xs = sorted(np.linspace(p[0] - half_x + 0.008, p[0] + half_x - 0.008, 17), key=lambda x: abs(x - p[0])) \
+        if anywhere else [None]
+    zs = (top + DRAG_OUT_Z, top + DEEP_RAKE_Z) if anywhere else (top + DEEP_RAKE_Z,)
+    for z, lean, yaw in product(zs, DEEP_RAKE_LEANS, (0.0, np.pi)):
         rot = tilted_down(yaw, lean)
         hand, tips = _hand_corners(rot), np.vstack([_box_corners(box, rot) for box in CLOSED_TIPS])
         below = z + tips[:, 2] < top - 0.004  # the fingertips' part that reaches down past its top
-        y = min(back + 0.004 - tips[below, 1].min(), COMPARTMENT_BACK_WALL_Y - 0.004 - tips[:, 1].max())
-        if y + tips[below, 1].min() < back:
-            continue  # no room for the fingertips behind it: they would come down on its top
         sides = z + hand[:, 2] < CABINET_TOP[0] + 0.01  # below the side walls' top
         x_lo, x_hi = lo + 0.004 - hand[sides, 0].min(), hi - 0.004 - hand[sides, 0].max()
-        span = _footprint_x(m, block, back - 0.008)
-        if x_lo > x_hi or span is None:
+        if x_lo > x_hi:
             continue
-        tcp = np.array([float(np.clip(p[0], x_lo, x_hi)), y, z])
-        if min(span[1], tcp[0] + FINGER_HALF_WIDTH) - max(span[0], tcp[0] - FINGER_HALF_WIDTH) < 0.006:
-            continue  # the fingertips would miss the block's back
-        if (z + hand[:, 2]).min() > SHELF_TOP + 0.003 and _off_cabinet(m, rot, tcp) \
-                and _off_cabinet(m, rot, tcp + [0.0, 0.0, 0.04]):
-            return rot, tcp
+        for x in xs:
+            x = float(np.clip(p[0], x_lo, x_hi)) if x is None else float(x)
+            back = _back_edge(m, block, x) if anywhere else whole
+            if not x_lo <= x <= x_hi or back is None:
+                continue
+            y = min(back + 0.004 - tips[below, 1].min(), COMPARTMENT_BACK_WALL_Y - 0.004 - tips[:, 1].max())
+            if y + tips[below, 1].min() < back:
+                continue  # no room for the fingertips behind it: they would come down on its top
+            if not anywhere and min(span[1], x + FINGER_HALF_WIDTH) - max(span[0], x - FINGER_HALF_WIDTH) < 0.006:
+                continue  # the fingertips would miss the block's back
+            tcp = np.array([x, y, z])
+            if (z + hand[:, 2]).min() > SHELF_TOP + 0.003 and _off_cabinet(m, rot, tcp) \
+                    and _off_cabinet(m, rot, tcp + [0.0, 0.0, 0.04]) \
+                    and (not anywhere or (_within_reach(m, rot, tcp)
+                                          and _within_reach(m, rot, np.array([x, COMPARTMENT_FRONT_Y, SAFE_Z])))):
+                return rot, tcp
     return None
 
 
@@ -860,49 +879,13 @@ def _back_edge(m: Motion, block: str, x: float, half_width: float = FINGER_HALF_
     return float(py[on].max()) if on.any() else None
 
 
-def _drag_out_pose(m: Motion, block: str) -> tuple[np.ndarray, np.ndarray] | None:
-    """Like :func:`_deep_rake_pose`, but the fingertips may come down behind any part of the
-    block's back edge that leaves them room (a turned long block's front end, whose back
-    corner touches the back wall), nearest its middle first."""
-    v = m.view
-    p = v.block_pos(block)
-    top = p[2] + v.block_half_size(block)[2]
-    lo, hi = _open_span(m)
-    span = _footprint_x(m, block, p[1])
-    xs = sorted(np.linspace(p[0] - _half_extent(m, block, 0) + 0.008, p[0] + _half_extent(m, block, 0) - 0.008, 17),
-                key=lambda x: abs(x - p[0]))
-    for z, lean, yaw in product((top + DRAG_OUT_Z, top + DEEP_RAKE_Z), DEEP_RAKE_LEANS, (0.0, np.pi)):
-        rot = tilted_down(yaw, lean)
-        hand, tips = _hand_corners(rot), np.vstack([_box_corners(box, rot) for box in CLOSED_TIPS])
-        below = z + tips[:, 2] < top - 0.004
-        sides = z + hand[:, 2] < CABINET_TOP[0] + 0.01
-        x_lo, x_hi = lo + 0.004 - hand[sides, 0].min(), hi - 0.004 - hand[sides, 0].max()
-        if x_lo > x_hi or span is None:
-            continue
-        for x in xs:
-            if not x_lo <= x <= x_hi:
-                continue
-            back = _back_edge(m, block, float(x))
-            if back is None:
-                continue
-            y = min(back + 0.004 - tips[below, 1].min(), COMPARTMENT_BACK_WALL_Y - 0.004 - tips[:, 1].max())
-            if y + tips[below, 1].min() < back:
-                continue
-            tcp = np.array([float(x), y, z])
-            if (z + hand[:, 2]).min() > SHELF_TOP + 0.003 and _off_cabinet(m, rot, tcp) \
-                    and _off_cabinet(m, rot, tcp + [0.0, 0.0, 0.04]) and _within_reach(m, rot, tcp) \
-                    and _within_reach(m, rot, np.array([x, COMPARTMENT_FRONT_Y, SAFE_Z])):
-                return rot, tcp
-    return None
-
-
 DRAG_OUT_Z = -0.008  # m above a block's top the dragging hand comes down to where it fits: the fingertips then engage more of its back
 DRAG_OUT_YS = (-0.12, -0.07, -0.03)  # block y a drag out of a compartment brings it to, out on the work surface, farthest first
 
 
 def drag_out_of_compartment(m: Motion, block: str, rot: np.ndarray, tcp: np.ndarray) -> Actions:
     """Pull a block lying deep in a compartment out onto the work surface from behind (see
-    :func:`_drag_out_pose`), until it lies at one of DRAG_OUT_YS, and let it settle."""
+    :func:`_deep_rake_pose`, ``anywhere``), until it lies at one of DRAG_OUT_YS, and let it settle."""
     v = m.view
     yield from m.grip(close=True)
     yield from m.move(m.jitter([tcp[0], COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01, exact=True)
@@ -945,7 +928,7 @@ def _drag_out_and_pick(m: Motion, block: str) -> Generator[np.ndarray, None, boo
     in the compartment."""
     v = m.view
     for _ in range(2):
-        pose = _drag_out_pose(m, block)
+        pose = _deep_rake_pose(m, block, anywhere=True)
         if pose is None:
             return False
         y0 = v.block_pos(block)[1]
