@@ -96,6 +96,8 @@ DEEP_RAKE_PRESS = 0.015  # m below that the target runs as it pulls: the fingert
 DEEP_RAKE_TO_Y = 0.06  # block y a rake out of a compartment's depth brings it to
 DEEP_RAKE_FROM_Y = 0.07  # ... and beyond which a block is raked at all
 DEEP_RAKE_SLANT = 0.5  # rad off -y toward the compartment's middle that the rake pulls (away from the wall)
+DRAG_OUT_Z = -0.008  # m above a block's top the dragging hand comes down to where it fits: the fingertips then engage more of its back
+DRAG_OUT_YS = (-0.12, -0.07, -0.03)  # block y a drag out of a compartment brings it to, out on the work surface, farthest first
 HANDLE_GRIP_OFFSET = 0.006  # m in front of the door handle's centre line to grip it
 DRAWER_INNER_FROM_HANDLE = 0.05  # m from the drawer handle's centre back to its front wall's inner face
 DRAWER_GRASP_RISE = 0.008  # m above a drawer block's middle it is grasped: the hand then passes over the drawer's walls
@@ -624,14 +626,19 @@ def _hand_fit(m: Motion) -> tuple[float, float]:
     return lo + HAND_HALF_LENGTH + FIT_MARGIN, hi - HAND_HALF_LENGTH - FIT_MARGIN
 
 
-def _footprint_x(m: Motion, block: str, y: float) -> tuple[float, float] | None:
-    """The x range the block's footprint covers along the line at world ``y`` (None: misses it)."""
+def _footprint_points(m: Motion, block: str, across: int = 41) -> tuple[np.ndarray, np.ndarray]:
+    """World x and y of a grid over the block's footprint, 41 points along its length and
+    ``across`` across it."""
     v = m.view
     hx, hy, _ = v.block_half_size(block)
     yaw, c = v.block_yaw(block), v.block_pos(block)
-    a, b = np.meshgrid(np.linspace(-hx, hx, 41), np.linspace(-hy, hy, 41))
-    px = c[0] + a * np.cos(yaw) - b * np.sin(yaw)
-    py = c[1] + a * np.sin(yaw) + b * np.cos(yaw)
+    a, b = np.meshgrid(np.linspace(-hx, hx, 41), np.linspace(-hy, hy, across))
+    return c[0] + a * np.cos(yaw) - b * np.sin(yaw), c[1] + a * np.sin(yaw) + b * np.cos(yaw)
+
+
+def _footprint_x(m: Motion, block: str, y: float) -> tuple[float, float] | None:
+    """The x range the block's footprint covers along the line at world ``y`` (None: misses it)."""
+    px, py = _footprint_points(m, block)
     on = np.abs(py - y) < 0.0015
     return (float(px[on].min()), float(px[on].max())) if on.any() else None
 
@@ -869,28 +876,25 @@ def _deep_rake_pose(m: Motion, block: str, anywhere: bool = False) -> tuple[np.n
 
 def _back_edge(m: Motion, block: str, x: float, half_width: float = FINGER_HALF_WIDTH) -> float | None:
     """The largest y of the block's footprint within ``half_width`` of ``x`` along x (None: none there)."""
-    v = m.view
-    hx, hy, _ = v.block_half_size(block)
-    yaw, c = v.block_yaw(block), v.block_pos(block)
-    a, b = np.meshgrid(np.linspace(-hx, hx, 41), np.linspace(-hy, hy, 21))
-    px = c[0] + a * np.cos(yaw) - b * np.sin(yaw)
-    py = c[1] + a * np.sin(yaw) + b * np.cos(yaw)
+    px, py = _footprint_points(m, block, across=21)
     on = np.abs(px - x) < half_width
     return float(py[on].max()) if on.any() else None
 
 
-DRAG_OUT_Z = -0.008  # m above a block's top the dragging hand comes down to where it fits: the fingertips then engage more of its back
-DRAG_OUT_YS = (-0.12, -0.07, -0.03)  # block y a drag out of a compartment brings it to, out on the work surface, farthest first
-
-
-def drag_out_of_compartment(m: Motion, block: str, rot: np.ndarray, tcp: np.ndarray) -> Actions:
-    """Pull a block lying deep in a compartment out onto the work surface from behind (see
-    :func:`_deep_rake_pose`, ``anywhere``), until it lies at one of DRAG_OUT_YS, and let it settle."""
-    v = m.view
+def _down_behind(m: Motion, rot: np.ndarray, tcp: np.ndarray) -> Actions:
+    """Bring the closed fingertips to ``tcp`` behind a compartment block (a pose of
+    :func:`_deep_rake_pose`): in front of the compartment, in over it and down."""
     yield from m.grip(close=True)
     yield from m.move(m.jitter([tcp[0], COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01, exact=True)
     yield from _reach_in(m, tcp[0], tcp[1], rot, exact=True)
     yield from m.move(tcp, rot, speed=m.config.fine_speed, max_steps=30, tol=0.004, exact=True, until=_stalled(m))
+
+
+def drag_out_of_compartment(m: Motion, block: str, rot: np.ndarray, tcp: np.ndarray) -> Actions:
+    """Pull a compartment block out onto the work surface from behind (see
+    :func:`_deep_rake_pose`, ``anywhere``), until it lies at one of DRAG_OUT_YS, and let it settle."""
+    v = m.view
+    yield from _down_behind(m, rot, tcp)
     p = v.block_pos(block)
     # as far out as the arm reaches with the hand leaning so (far along x, it does not reach
     # as near the robot)
@@ -908,10 +912,7 @@ def rake_out_of_compartment(m: Motion, block: str, rot: np.ndarray, tcp: np.ndar
     slanting away from the wall, until it lies at DEEP_RAKE_TO_Y, where the slanted pinch or
     a push clear of the wall fits, and let it settle."""
     v = m.view
-    yield from m.grip(close=True)
-    yield from m.move(m.jitter([tcp[0], COMPARTMENT_FRONT_Y, SAFE_Z]), rot, max_steps=100, tol=0.01, exact=True)
-    yield from _reach_in(m, tcp[0], tcp[1], rot, exact=True)
-    yield from m.move(tcp, rot, speed=m.config.fine_speed, max_steps=30, tol=0.004, exact=True, until=_stalled(m))
+    yield from _down_behind(m, rot, tcp)
     p = v.block_pos(block)
     to_y = tcp[1] - p[1] + DEEP_RAKE_TO_Y - 0.02  # the TCP's, a little past where the block should stop
     lo, hi = _open_span(m)
@@ -947,9 +948,9 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
     fits the compartment only that way), first pushed along x if it lies too near a wall:
     down in front of it and in at grasp height, or, with a table block in front, down into
     the compartment from above; close, rise 4 cm under the cabinet top and back out. A block
-    that neither this nor the slanted pinch takes is dragged out onto the work surface and
-    taken there if it is the long one (wide across x and deep, before it is pushed along x)
-    and, lying deep, raked forward first if not."""
+    that neither this nor the slanted pinch takes is, if it is the long one, dragged out onto
+    the work surface and taken there (one too wide across x for a hand closing along x and
+    lying deep, before any push along x); a smaller one lying deep is raked forward first."""
     v = m.view
     yaw_now = float(v.target_euler()[2])
     yaw = min((np.pi / 2, -np.pi / 2, 3 * np.pi / 2), key=lambda y: abs(y - yaw_now) + 10.0 * (_wrist_overrun(m, y) > 0))
