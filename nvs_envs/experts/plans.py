@@ -68,7 +68,7 @@ DRAWER_FULL_OPEN = 0.19  # drawer joint below which a lift out of the drawer fir
 DRAWER_REACH_Y = -0.26  # drawer blocks behind this y are close under the desk edge
 DRAWER_LEAN = 0.45
 DRAWER_SLANTS = (0.0, -0.2, 0.2, -0.35, 0.35)  # rad off a block's sides a drawer grasp may close
-LONG_BLOCK = 0.065  # m of length beyond which a block is the long one (8 cm): no grasp along its length has room to spare
+LONG_BLOCK = 0.065  # m of length beyond which a block is the long one (8 cm): no grasp along it has room to spare
 GRASP_MAX_WIDTH = 0.072  # m of block the open fingers (8.2 cm apart) close across
 LONG_GRASP_MAX = 0.081  # m of block length the open fingers straddle with no room to spare
 LONG_GRASP_COST = 4.0  # cost of such a grasp: below that of fingers landing on the drawer's walls
@@ -96,8 +96,8 @@ DEEP_RAKE_PRESS = 0.015  # m below that the target runs as it pulls: the fingert
 DEEP_RAKE_TO_Y = 0.06  # block y a rake out of a compartment's depth brings it to
 DEEP_RAKE_FROM_Y = 0.07  # ... and beyond which a block is raked at all
 DEEP_RAKE_SLANT = 0.5  # rad off -y toward the compartment's middle that the rake pulls (away from the wall)
-DRAG_OUT_Z = -0.008  # m above a block's top the dragging hand comes down to where it fits: the fingertips then engage more of its back
-DRAG_OUT_YS = (-0.12, -0.07, -0.03)  # block y a drag out of a compartment brings it to, out on the work surface, farthest first
+DRAG_OUT_Z = -0.008  # m above a block's top a dragging hand comes down to where it fits (more of its back to pull)
+DRAG_OUT_YS = (-0.12, -0.07, -0.03)  # block y a drag out of a compartment brings it to, farthest first
 HANDLE_GRIP_OFFSET = 0.006  # m in front of the door handle's centre line to grip it
 DRAWER_INNER_FROM_HANDLE = 0.05  # m from the drawer handle's centre back to its front wall's inner face
 DRAWER_GRASP_RISE = 0.008  # m above a drawer block's middle it is grasped: the hand then passes over the drawer's walls
@@ -115,7 +115,7 @@ FLICK_SLIDE = 0.8 * 0.051  # m a block slides on alone per (m/s)^2 of speed: 0.8
 FLICK_MIN_STEP = 0.002  # m per step below which the block is not being pushed along
 FLICK_PAD = 0.002  # m: a step more would take the block this close to the mark: brake
 FLICK_TRIES = 5
-FLICK_EDGE_ROOM = 0.04  # m of travel past the mark short of which a push is not flicked: the block would slide off the desk
+FLICK_EDGE_ROOM = 0.04  # m of room past the mark short of which a push is not flicked: it would slide off the desk
 EDGE_KEEP = 0.004  # m a pushed block's middle keeps inside the desk's side edge
 FLICK_HELD_UP = 0.005  # m: a flick moving the block less (or under half the way left) is held up
 FLICK_RUN_UP = 0.04  # m behind the block a retried flick starts from
@@ -426,9 +426,9 @@ def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0
     or the door's handle, is raked forward where the fingertips find room behind it (at most
     ``travel`` m from where the task found it; ``upright``: kept from tipping, see
     :func:`rake_forward`), else taken with the fingers leaning toward +y; not ``rake``: the
-    leaning grasp first, the rake only where that does not fit. ``lean`` tilts the fingers toward +y (the hand
-    toward the robot), e.g. under the desk edge. Returns whether it took the block leaning
-    in front of the cabinet."""
+    leaning grasp first, the rake only where that does not fit. ``lean`` tilts the fingers
+    toward +y (the hand toward the robot), e.g. under the desk edge. Returns whether it took
+    the block leaning in front of the cabinet."""
     v = m.view
     for _ in range(tries):
         yaw, tilt, leaned = grasp_yaws(m, block, turns), lean, None
@@ -1096,9 +1096,11 @@ def push(m: Motion, block: str, sign: int) -> Actions:
             break  # held up (against something): push on steadily instead
     if FLICK_FROM - 0.01 < moved() < PUSH_MIN_DX:
         y = v.block_pos(block)[1]
-        past = float(np.clip((room - PUSH_MIN_DX) / 2, 0.001, 0.015))  # short of the edge
+        # past the mark and short of the desk's edge (where there is no room, just past it)
+        past = float(np.clip((room - PUSH_MIN_DX) / 2, 0.001, 0.015))
         yield from m.push([v.tcp_pos()[0] + sign * 0.1, y + k * 0.1, z], rot, max_steps=80,
-                          speed=m.config.fine_speed * (0.5 if steady else 1.0), until=lambda: moved() > PUSH_MIN_DX + past)
+                          speed=m.config.fine_speed * (0.5 if steady else 1.0),
+                          until=lambda: moved() > PUSH_MIN_DX + past)
         if steady:  # stop the hand at once: the target it was chasing lies ahead
             yield from m.brake(ahead)
             yield from m.hold(4)
