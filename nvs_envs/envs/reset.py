@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from nvs_envs.scene.builder import COMPARTMENT_BACK_WALL_Y, DIVIDER_HALF
 from nvs_envs.scene.variants import BLOCKS, SceneVariant
 from nvs_envs.state import DRAWER, LED, LIGHTBULB, SCENE_OBS_DIM, SLIDER, SWITCH, block_slice
 
@@ -24,10 +25,9 @@ DRAWER_FLOOR_Z = 0.28
 SURFACES = ("table", "slider_left", "slider_right")
 MAX_TRIES = 1000
 SURFACE_TRIES = 20  # draws of the blocks' surfaces for the default reset
-# The static parts a block may start against but not inside (scene/builder.py, assets/desk.xml):
+# The static parts a block may start against but not inside: the compartments' walls
+# (COMPARTMENT_BACK_WALL_Y, DIVIDER_HALF) and the sliding door (assets/desk.xml)
 DOOR_Y = (0.002, 0.018)  # the sliding door's faces
-COMPARTMENT_BACK_WALL_Y = 0.16  # the compartments' back wall's front face
-DIVIDER_HALF = 0.005  # half the wall between the two compartments
 CLEARANCE = 0.002  # m a block's footprint keeps from them
 
 

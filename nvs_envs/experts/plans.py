@@ -15,8 +15,8 @@ import numpy as np
 from nvs_envs.experts.motion import (
     SAFE_Z, Actions, Motion, facing_forward, lean_out, reach_lean, tilted_down, top_down,
 )
-from nvs_envs.envs.reset import COMPARTMENT_BACK_WALL_Y, DRAWER_FLOOR_Z
-from nvs_envs.scene.builder import CABINET_TOP, TABLE_FRONT_Y, TABLE_HALF_X, TABLE_Z
+from nvs_envs.envs.reset import DRAWER_FLOOR_Z
+from nvs_envs.scene.builder import COMPARTMENT_BACK_WALL_Y, CABINET_TOP, TABLE_FRONT_Y, TABLE_HALF_X, TABLE_Z
 from nvs_envs.scene.variants import BLOCKS
 from nvs_envs.sim import CONTROL_HZ
 from nvs_envs.state import DRAWER, SLIDER
@@ -843,9 +843,8 @@ def _deep_rake_pose(m: Motion, block: str, anywhere: bool = False) -> tuple[np.n
     if span is None:
         return None
     half_x = _half_extent(m, block, 0)
-    # where along x the fingertips may come down, nearest the block's middle first (None: over it, as the walls let)
-    xs = sorted(np.linspace(p[0] - half_x + 0.008, p[0] + half_x - 0.008, 17), key=lambda x: abs(x - p[0])) \
-        if anywhere else [None]
+    # where along x the fingertips may come down behind it, nearest its middle first
+    along = sorted(np.linspace(p[0] - half_x + 0.008, p[0] + half_x - 0.008, 17), key=lambda x: abs(x - p[0]))
     zs = (top + DRAG_OUT_Z, top + DEEP_RAKE_Z) if anywhere else (top + DEEP_RAKE_Z,)
     for z, lean, yaw in product(zs, DEEP_RAKE_LEANS, (0.0, np.pi)):
         rot = tilted_down(yaw, lean)
@@ -855,8 +854,8 @@ def _deep_rake_pose(m: Motion, block: str, anywhere: bool = False) -> tuple[np.n
         x_lo, x_hi = lo + 0.004 - hand[sides, 0].min(), hi - 0.004 - hand[sides, 0].max()
         if x_lo > x_hi:
             continue
-        for x in xs:
-            x = float(np.clip(p[0], x_lo, x_hi)) if x is None else float(x)
+        for x in along if anywhere else [np.clip(p[0], x_lo, x_hi)]:
+            x = float(x)
             back = _back_edge(m, block, x) if anywhere else whole
             if not x_lo <= x <= x_hi or back is None:
                 continue

@@ -33,6 +33,8 @@ TABLE_Z = 0.44
 TABLE_FRONT_Y = -0.18  # the work surface's front edge (the drawer opens out below it)
 TABLE_HALF_X = 0.44  # the work surface's side edges lie at x = -+ this
 CABINET_TOP = (0.612, 0.628)
+COMPARTMENT_BACK_WALL_Y = 0.16  # the compartments' back wall's front face
+DIVIDER_HALF = 0.005  # half the wall between the two compartments
 
 
 def _box(body: mujoco.MjsBody, name: str, lo: tuple[float, float, float], hi: tuple[float, float, float]) -> None:
@@ -59,8 +61,8 @@ def _static_desk(desk: mujoco.MjsBody, v: SceneVariant) -> None:
     top = CABINET_TOP[0]
     _box(desk, "cabinet_wall_l", (x0 - t - 0.02, 0.02, z1), (x0 - t, 0.18, top))
     _box(desk, "cabinet_wall_r", (x0 + t, 0.02, z1), (x0 + t + 0.02, 0.18, top))
-    _box(desk, "cabinet_divider", (x0 - 0.005, 0.03, z1), (x0 + 0.005, 0.18, top))
-    _box(desk, "cabinet_wall_back", (x0 - t, 0.16, z1), (x0 + t, 0.18, top))
+    _box(desk, "cabinet_divider", (x0 - DIVIDER_HALF, 0.03, z1), (x0 + DIVIDER_HALF, 0.18, top))
+    _box(desk, "cabinet_wall_back", (x0 - t, COMPARTMENT_BACK_WALL_Y, z1), (x0 + t, 0.18, top))
     # The top plate is shallow over the compartments so that a hand can reach in from above.
     _box(desk, "cabinet_top", (x0 - t - 0.02, 0.15, top), (x0 + t + 0.02, 0.18, CABINET_TOP[1]))
     _box(desk, "cabinet_top_l", (-TABLE_HALF_X, 0.11, top), (x0 - t - 0.02, 0.18, CABINET_TOP[1]))
