@@ -48,7 +48,8 @@ HANDLE_NUDGE_Z = 0.56  # TCP height nudging the handle with a full hand: its bod
 HANDLE_HALF_WIDTH = 0.008  # m: the door handle's bar, half its width along x
 ROTATE_LIFT = 0.06  # m a block is lifted to be turned
 ROTATE_HANDLE_RISE = 0.02  # m more it is lifted there: the hand's body then passes over the handle's top
-ROTATE_MAX_TRAVEL = 0.08  # m a block to be turned may be raked out (the task fails one moved 0.1 m)
+ROTATE_MAX_TRAVEL = 0.065  # m a block to be turned is raked out at most (the task fails one moved 0.1 m;
+# the rake slides it on by up to 3 cm once it lets go)
 ROTATE_AWAY = 0.07  # m a block taken close in front of the cabinet is carried out from it to be turned
 STACK_LEAN_SHIFT = 0.012  # m toward the robot a leaning hand sets a block down on another: tilted with
 # the hand, the block reaches further back, and set down centred it would come to rest against the door
@@ -440,11 +441,12 @@ def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0
             if leaned is not None:
                 yaw, tilt = leaned
             elif on_table:
-                # far enough out that the grasp after it keeps the hand off the handle (a
-                # long block is taken across its short side, the hand reaching 10 cm toward it)
-                out = max(_clear_y(m, block, grasp_yaws(m, block, turns)) - 0.003, RAKE_TO_Y_MIN,
-                          m.start_blocks[block][1] - travel)
-                yield from rake_forward(m, block, to_y=min(RAKE_TO_Y, out), upright=upright)
+                # far enough out that the grasp after it keeps the hand off the handle
+                # (a long block is taken across its short side, the hand reaching 10 cm toward
+                # it), but never more than ``travel`` out from where the task found it
+                out = min(RAKE_TO_Y, _clear_y(m, block, grasp_yaws(m, block, turns)) - 0.003)
+                out = max(out, RAKE_TO_Y_MIN, m.start_blocks[block][1] - travel)
+                yield from rake_forward(m, block, to_y=out, upright=upright)
                 yaw = grasp_yaws(m, block, turns)
         crowding = _in_finger_way(m, block, yaw)
         if crowding is not None and _on_table(v.block_pos(block)):
