@@ -224,17 +224,15 @@ def test_a_block_raked_to_be_turned_is_not_pulled_over():
     assert min(ups) > np.cos(0.5)
 
 
-def test_a_block_raked_to_be_turned_stays_within_the_tasks_shift():
+def test_a_block_raked_to_be_turned_is_carried_back_toward_where_it_lay():
     env = DeskEnv(scene="B", obs_mode="state", task="rotate_red_block_right")
-    # a cube close in front of the door's left end: raked out to the usual 11.5 cm line it
-    # ended 10.2 cm from where it began, past the task's 0.1 m, however well it was turned
+    # a cube close in front of the door's left end, raked out past the handle's reach: set
+    # down there, it lay 10 cm from where it began, at the task's limit however well turned
     _start(env, "rotate_red_block_right", 4, "red_block", -0.239, -0.034, np.deg2rad(149.0), slider=0.304)
     view = DeskView(env)
     start = view.block_pos("red_block")
-    far = []
-    assert _run(env, "rotate_red_block_right", seed=4,
-                watch=lambda: far.append(np.linalg.norm(view.block_pos("red_block") - start)))
-    assert max(far) < 0.1  # never past the task's limit, not even while held
+    assert _run(env, "rotate_red_block_right", seed=4)
+    assert np.linalg.norm(view.block_pos("red_block") - start) < plans.ROTATE_KEEP + 0.01
 
 
 def test_a_far_slanted_pinch_is_steered_without_the_reach_lean_where_the_arm_reaches_it():

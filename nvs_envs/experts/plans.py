@@ -48,8 +48,8 @@ HANDLE_NUDGE_Z = 0.56  # TCP height nudging the handle with a full hand: its bod
 HANDLE_HALF_WIDTH = 0.008  # m: the door handle's bar, half its width along x
 ROTATE_LIFT = 0.06  # m a block is lifted to be turned
 ROTATE_HANDLE_RISE = 0.02  # m more it is lifted there: the hand's body then passes over the handle's top
-ROTATE_MAX_TRAVEL = 0.065  # m a block to be turned is raked out at most (the task fails one moved 0.1 m;
-# the rake slides it on by up to 3 cm once it lets go)
+ROTATE_KEEP = 0.07  # m from where the task found it that a turned block is set down at most (the task
+# fails one moved 0.1 m)
 ROTATE_AWAY = 0.07  # m a block taken close in front of the cabinet is carried out from it to be turned
 STACK_LEAN_SHIFT = 0.012  # m toward the robot a leaning hand sets a block down on another: tilted with
 # the hand, the block reaches further back, and set down centred it would come to rest against the door
@@ -420,16 +420,14 @@ def nudge_away(m: Motion, other: str, block: str, yaw: float) -> Actions:
 
 
 def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0.0,), tries: int = 3,
-         lean: float = 0.0, travel: float = np.inf, upright: bool = False,
-         rake: bool = True) -> Generator[np.ndarray, None, bool]:
+         lean: float = 0.0, upright: bool = False, rake: bool = True) -> Generator[np.ndarray, None, bool]:
     """Top-down grasp of ``block`` and a lift of ``lift`` m, retried if the block slipped
     away; a block lying close in front of the cabinet, where a top-down hand would strike it
-    or the door's handle, is raked forward where the fingertips find room behind it (at most
-    ``travel`` m from where the task found it; ``upright``: kept from tipping, see
-    :func:`rake_forward`), else taken with the fingers leaning toward +y; not ``rake``: the
-    leaning grasp first, the rake only where that does not fit. ``lean`` tilts the fingers
-    toward +y (the hand toward the robot), e.g. under the desk edge. Returns whether it took
-    the block leaning in front of the cabinet."""
+    or the door's handle, is raked forward where the fingertips find room behind it
+    (``upright``: kept from tipping, see :func:`rake_forward`), else taken with the fingers
+    leaning toward +y; not ``rake``: the leaning grasp first, the rake only where that does
+    not fit. ``lean`` tilts the fingers toward +y (the hand toward the robot), e.g. under the
+    desk edge. Returns whether it took the block leaning in front of the cabinet."""
     v = m.view
     for _ in range(tries):
         yaw, tilt, leaned = grasp_yaws(m, block, turns), lean, None
@@ -441,11 +439,9 @@ def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0
             if leaned is not None:
                 yaw, tilt = leaned
             elif on_table:
-                # far enough out that the grasp after it keeps the hand off the handle
-                # (a long block is taken across its short side, the hand reaching 10 cm toward
-                # it), but never more than ``travel`` out from where the task found it
-                out = min(RAKE_TO_Y, _clear_y(m, block, grasp_yaws(m, block, turns)) - 0.003)
-                out = max(out, RAKE_TO_Y_MIN, m.start_blocks[block][1] - travel)
+                # far enough out that the grasp after it keeps the hand off the handle (a
+                # long block is taken across its short side, the hand reaching 10 cm toward it)
+                out = max(min(RAKE_TO_Y, _clear_y(m, block, grasp_yaws(m, block, turns)) - 0.003), RAKE_TO_Y_MIN)
                 yield from rake_forward(m, block, to_y=out, upright=upright)
                 yaw = grasp_yaws(m, block, turns)
         crowding = _in_finger_way(m, block, yaw)
@@ -1017,12 +1013,13 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
 
 
 def rotate(m: Motion, block: str, sign: int) -> Actions:
-    """rotate_<block>_<left|right>: grasp, lift a little, turn about z by ~100 deg, put down."""
+    """rotate_<block>_<left|right>: grasp, lift a little, turn about z by ~100 deg, carry it
+    back toward where it lay if a rake drew it off, put down."""
     turn = sign * np.deg2rad(100)
     yield from m.lift_clear()
     # turn 6 cm up: the hand, long along its closing axis, sweeps toward the door handle
     v = m.view
-    leaned = yield from pick(m, block, lift=ROTATE_LIFT, turns=(0.0, turn), travel=ROTATE_MAX_TRAVEL, upright=True)
+    leaned = yield from pick(m, block, lift=ROTATE_LIFT, turns=(0.0, turn), upright=True)
     low = v.tcp_pos()[2] - ROTATE_LIFT
     if leaned:  # taken leaning in front of the cabinet: out from it (ROTATE_AWAY from where
         # the block began, as the task fails a block moved 0.1 m), and up over the door's
@@ -1033,12 +1030,30 @@ def rotate(m: Motion, block: str, sign: int) -> Actions:
     yaw = float(v.target_euler()[2]) + turn
     rot = top_down(yaw)
     yield from m.move(v.tcp_pos(), rot, speed=m.config.speed, max_steps=80, rot_tol=0.08, exact=True)
+    yield from _carry_back_toward_start(m, block, rot)
     p = v.tcp_pos()
     # let go a few millimetres above the table: the task ends as the block lands, and a block
     # the fingers no longer touch can be the start of any next task (push_into_drawer needs it)
     yield from m.move([p[0], p[1], low + 0.006], rot, speed=m.config.fine_speed, max_steps=40, exact=True)
     yield from m.grip(close=False)
     yield from m.move(v.tcp_pos() + [0.0, 0.0, 0.08], rot, max_steps=30, tol=0.015)
+
+
+def _carry_back_toward_start(m: Motion, block: str, rot: np.ndarray) -> Actions:
+    """Carry a turned, held block back toward where the task found it, to ROTATE_KEEP from
+    there, so far as it stays in front of the cabinet: a rake (far enough out for the hand
+    to clear the door) may have drawn it off further than the task allows."""
+    v = m.view
+    b = v.block_pos(block)
+    off = b[:2] - m.start_blocks[block][:2]
+    dist = float(np.linalg.norm(off))
+    if dist <= ROTATE_KEEP:
+        return
+    back = -off / dist * (dist - ROTATE_KEEP)
+    # turned, the block may now reach further along y than it did
+    back[1] = max(0.0, min(back[1], CABINET_FRONT_Y - 0.008 - _half_extent(m, block, 1) - b[1]))
+    yield from m.move(v.tcp_pos() + [back[0], back[1], 0.0], rot, speed=m.config.fine_speed, max_steps=40, tol=0.005,
+                      exact=True)
 
 
 def push(m: Motion, block: str, sign: int) -> Actions:
