@@ -353,6 +353,15 @@ def test_a_long_block_turned_against_the_back_wall_is_dragged_out_by_its_front_e
     assert min(ys) < plans.SHELF_FRONT_Y - 0.05  # it was dragged out onto the work surface first
 
 
+def test_a_wide_block_taken_off_its_middle_in_a_compartment_is_risen_past_the_lift_mark():
+    env = DeskEnv(scene="D", obs_mode="state", task="lift_pink_block_slider")  # pink: the long block in D
+    # lying along x, 10 cm into the open compartment, too long for the open fingers: they
+    # square it up only in part and it hangs tilted; risen 4 cm it had not climbed the task's
+    # 3 cm, and slipped out as the hand backed out
+    _start(env, "lift_pink_block_slider", 166, "pink_block", -0.245, 0.099, np.deg2rad(3.0), slider=0.0)
+    assert _run(env, "lift_pink_block_slider", seed=166)
+
+
 def test_a_slanted_pinch_never_lands_an_open_finger_on_the_block():
     env = DeskEnv(scene="D", obs_mode="state", task="lift_pink_block_slider")
     # the long block along y (turned 2 deg off it), 8 cm from the divider: a hand closing

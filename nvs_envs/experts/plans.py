@@ -79,6 +79,9 @@ HAND_BOX = (np.array([-0.032, -0.104, -0.166]), np.array([0.032, 0.104, -0.074])
 WRIST_BOX = (np.array([-0.044, -0.054, -0.195]), np.array([0.044, 0.088, -0.14]))  # the wrist (link 7) above it
 FINGER_HALF_WIDTH = 0.017  # m: the closed fingertips, half their extent across the closing axis
 COMPARTMENT_BACK_Y = 0.148  # the hand keeps in front of this y low in a compartment (back wall, top plate)
+COMPARTMENT_RISE = 0.07  # m a hand closed on a compartment block rises before it backs out: one taken
+# off its middle (a wide block squared up only in part) hangs tilted, rises less than the hand and may
+# slip out as the hand backs out; risen 4 cm, it had not yet passed the task's 3 cm
 FIT_MARGIN = 0.005  # m kept between a hand grasping in a compartment and its walls
 FINGER_GAP = 0.037  # m from the middle of the open hand to a finger's inner face, less a little clearance
 PUSH_ROOM = 0.04  # m between a block and a wall that the pushing fingertips need
@@ -577,14 +580,14 @@ def compartment_hand(yaw: float, pos: np.ndarray) -> np.ndarray:
 
 def _compartment_grasp_hand(m: Motion, yaw: float, tcp: np.ndarray) -> np.ndarray:
     """:func:`compartment_hand` for a grasp at ``tcp``, leaning toward +y as little as keeps
-    the hand and the wrist, there and risen 4 cm, off the back wall, the top plate and the
+    the hand and the wrist, there and risen COMPARTMENT_RISE, off the back wall, the top plate and the
     LED above it (a level hand deep in a compartment strikes the top plate with its wrist)."""
     rot = compartment_hand(yaw, tcp)
     if rot[2, 2] > -0.99:
         return rot  # leaning already (far out)
     for lean in GRASP_LEANS:
         rot = tilted_down(yaw, lean) if lean else top_down(yaw)
-        if all(_off_cabinet(m, rot, tcp + [0.0, 0.0, rise]) for rise in (0.0, 0.04)):
+        if all(_off_cabinet(m, rot, tcp + [0.0, 0.0, rise]) for rise in (0.0, COMPARTMENT_RISE)):
             return rot
     return tilted_down(yaw, COMPARTMENT_TILT)
 
@@ -944,7 +947,7 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
     """Grasp a block in a slider compartment with the fingers straddling it along x (the hand
     fits the compartment only that way), first pushed along x if it lies too near a wall:
     down in front of it and in at grasp height, or, with a table block in front, down into
-    the compartment from above; close, rise 4 cm under the cabinet top and back out. A block
+    the compartment from above; close, rise COMPARTMENT_RISE and back out. A block
     that neither this nor the slanted pinch takes is, if it is the long one, dragged out onto
     the work surface and taken there (one too wide across x for a hand closing along x and
     lying deep, before any push along x); a smaller one lying deep is raked forward first."""
@@ -1007,7 +1010,7 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
     yield from m.move([x, p[1], z], rot, speed=m.config.fine_speed * (0.5 if fits else 1.0), max_steps=80)
     yield from m.grip(close=True)
     p = v.tcp_pos()
-    yield from m.move(p + [0.0, 0.0, 0.04], rot, speed=m.config.fine_speed, max_steps=40, tol=0.008)
+    yield from m.move(p + [0.0, 0.0, COMPARTMENT_RISE], rot, speed=m.config.fine_speed, max_steps=60, tol=0.008)
     p = v.tcp_pos()
     yield from m.move([p[0], COMPARTMENT_FRONT_Y, p[2]], rot, max_steps=60, tol=0.01)
 
