@@ -232,7 +232,7 @@ def test_a_block_raked_to_be_turned_is_carried_back_toward_where_it_lay():
     view = DeskView(env)
     start = view.block_pos("red_block")
     assert _run(env, "rotate_red_block_right", seed=4)
-    assert np.linalg.norm(view.block_pos("red_block") - start) < plans.ROTATE_KEEP + 0.01
+    assert np.linalg.norm(view.block_pos("red_block") - start) < plans.ROTATE_AWAY + 0.01
 
 
 def test_a_far_slanted_pinch_is_steered_without_the_reach_lean_where_the_arm_reaches_it():

@@ -48,9 +48,9 @@ HANDLE_NUDGE_Z = 0.56  # TCP height nudging the handle with a full hand: its bod
 HANDLE_HALF_WIDTH = 0.008  # m: the door handle's bar, half its width along x
 ROTATE_LIFT = 0.06  # m a block is lifted to be turned
 ROTATE_HANDLE_RISE = 0.02  # m more it is lifted there: the hand's body then passes over the handle's top
-ROTATE_KEEP = 0.07  # m from where the task found it that a turned block is set down at most (the task
-# fails one moved 0.1 m)
-ROTATE_AWAY = 0.07  # m a block taken close in front of the cabinet is carried out from it to be turned
+ROTATE_AWAY = 0.07  # m from where the task found it that a block is turned and set down (the task fails
+# one moved 0.1 m): carried out so far from the cabinet where taken leaning there, back to so far where a
+# rake drew it further
 STACK_LEAN_SHIFT = 0.012  # m toward the robot a leaning hand sets a block down on another: tilted with
 # the hand, the block reaches further back, and set down centred it would come to rest against the door
 FINGER_SPAN = 0.048  # m from the grasp point to each open finger
@@ -81,7 +81,7 @@ FINGER_HALF_WIDTH = 0.017  # m: the closed fingertips, half their extent across 
 COMPARTMENT_BACK_Y = 0.148  # the hand keeps in front of this y low in a compartment (back wall, top plate)
 COMPARTMENT_RISE = 0.07  # m a hand closed on a compartment block rises before it backs out: one taken
 # off its middle (a wide block squared up only in part) hangs tilted, rises less than the hand and may
-# slip out as the hand backs out; risen 4 cm, it had not yet passed the task's 3 cm
+# slip out as the hand backs out, so it rises far enough to pass the task's 3 cm first
 FIT_MARGIN = 0.005  # m kept between a hand grasping in a compartment and its walls
 FINGER_GAP = 0.037  # m from the middle of the open hand to a finger's inner face, less a little clearance
 PUSH_ROOM = 0.04  # m between a block and a wall that the pushing fingertips need
@@ -580,8 +580,9 @@ def compartment_hand(yaw: float, pos: np.ndarray) -> np.ndarray:
 
 def _compartment_grasp_hand(m: Motion, yaw: float, tcp: np.ndarray) -> np.ndarray:
     """:func:`compartment_hand` for a grasp at ``tcp``, leaning toward +y as little as keeps
-    the hand and the wrist, there and risen COMPARTMENT_RISE, off the back wall, the top plate and the
-    LED above it (a level hand deep in a compartment strikes the top plate with its wrist)."""
+    the hand and the wrist, there and risen COMPARTMENT_RISE, off the back wall, the top plate
+    and the LED above it (a level hand deep in a compartment strikes the top plate with its
+    wrist)."""
     rot = compartment_hand(yaw, tcp)
     if rot[2, 2] > -0.99:
         return rot  # leaning already (far out)
@@ -1043,16 +1044,16 @@ def rotate(m: Motion, block: str, sign: int) -> Actions:
 
 
 def _carry_back_toward_start(m: Motion, block: str, rot: np.ndarray) -> Actions:
-    """Carry a turned, held block back toward where the task found it, to ROTATE_KEEP from
+    """Carry a turned, held block back toward where the task found it, to ROTATE_AWAY from
     there, so far as it stays in front of the cabinet: a rake (far enough out for the hand
     to clear the door) may have drawn it off further than the task allows."""
     v = m.view
     b = v.block_pos(block)
     off = b[:2] - m.start_blocks[block][:2]
     dist = float(np.linalg.norm(off))
-    if dist <= ROTATE_KEEP:
+    if dist <= ROTATE_AWAY:
         return
-    back = -off / dist * (dist - ROTATE_KEEP)
+    back = -off / dist * (dist - ROTATE_AWAY)
     # turned, the block may now reach further along y than it did
     back[1] = max(0.0, min(back[1], CABINET_FRONT_Y - 0.008 - _half_extent(m, block, 1) - b[1]))
     yield from m.move(v.tcp_pos() + [back[0], back[1], 0.0], rot, speed=m.config.fine_speed, max_steps=40, tol=0.005,
