@@ -362,6 +362,19 @@ def test_a_wide_block_taken_off_its_middle_in_a_compartment_is_risen_past_the_li
     assert _run(env, "lift_pink_block_slider", seed=166)
 
 
+def test_a_smaller_block_deep_in_and_far_from_where_the_hand_fits_is_raked_forward_not_pushed():
+    env = DeskEnv(scene="C", obs_mode="state", task="lift_pink_block_slider")  # pink: the middle block in C
+    # 6.5 cm from the outer wall, 10 cm in: C's 24 cm compartment leaves a hand closing along
+    # x a 2 cm band, 4.5 cm away; pushed there along x, the block was not taken in time
+    _start(env, "lift_pink_block_slider", 55, "pink_block", -0.115, 0.102, np.deg2rad(-11.6), slider=0.0)
+    view = DeskView(env)
+    x0 = float(view.block_pos("pink_block")[0])
+    track: list[np.ndarray] = []
+    assert _run(env, "lift_pink_block_slider", seed=55, watch=lambda: track.append(view.block_pos("pink_block")))
+    forward = next(p for p in track if p[1] < plans.DEEP_RAKE_FROM_Y)  # raked forward ...
+    assert abs(forward[0] - x0) < 0.03  # ... before any push along x
+
+
 def test_a_slanted_pinch_never_lands_an_open_finger_on_the_block():
     env = DeskEnv(scene="D", obs_mode="state", task="lift_pink_block_slider")
     # the long block along y (turned 2 deg off it), 8 cm from the divider: a hand closing

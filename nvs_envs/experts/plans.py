@@ -99,6 +99,8 @@ DEEP_RAKE_Z = 0.006  # m above a block's top that the hand raking it out of a co
 DEEP_RAKE_PRESS = 0.015  # m below that the target runs as it pulls: the fingertips press down behind the block
 DEEP_RAKE_TO_Y = 0.06  # block y a rake out of a compartment's depth brings it to
 DEEP_RAKE_FROM_Y = 0.07  # ... and beyond which a block is raked at all
+RAKE_BEFORE_PUSH = 0.03  # m from where a hand closing along x fits beyond which a smaller block lying deep is
+# raked forward to the slanted pinch rather than pushed along x (a long push is slow and fails more)
 DEEP_RAKE_SLANT = 0.5  # rad off -y toward the compartment's middle that the rake pulls (away from the wall)
 DRAG_OUT_Z = -0.008  # m above a block's top a dragging hand comes down to where it fits (more of its back to pull)
 DRAG_OUT_YS = (-0.12, -0.07, -0.03)  # block y a drag out of a compartment brings it to, farthest first
@@ -951,7 +953,8 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
     the compartment from above; close, rise COMPARTMENT_RISE and back out. A block
     that neither this nor the slanted pinch takes is, if it is the long one, dragged out onto
     the work surface and taken there (one too wide across x for a hand closing along x and
-    lying deep, before any push along x); a smaller one lying deep is raked forward first."""
+    lying deep, before any push along x); a smaller one lying deep is raked forward first,
+    before any push where the push would be long (see RAKE_BEFORE_PUSH)."""
     v = m.view
     yaw_now = float(v.target_euler()[2])
     yaw = min((np.pi / 2, -np.pi / 2, 3 * np.pi / 2), key=lambda y: abs(y - yaw_now) + 10.0 * (_wrist_overrun(m, y) > 0))
@@ -963,10 +966,19 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
         # neither grasp fits and it lies deep: drag it out onto the work surface first
         if (yield from _drag_out_and_pick(m, block)):
             return
+    long = 2 * v.block_half_size(block)[0] > LONG_BLOCK
+    p = v.block_pos(block)
+    if slanted is None and not long and p[1] > DEEP_RAKE_FROM_Y \
+            and abs(_compartment_grasp_x(m, block) - p[0]) > RAKE_BEFORE_PUSH:
+        # a smaller block deep in and far from where the hand fits: forward to the slanted
+        # pinch, which the front of the compartment leaves room for
+        deep = _deep_rake_pose(m, block)
+        if deep is not None:
+            yield from rake_out_of_compartment(m, block, *deep)
+            slanted = _slanted_compartment_grasp(m, block)
     if slanted is None:
         yield from centre_in_compartment(m, block)
         slanted = _slanted_compartment_grasp(m, block)
-    long = 2 * v.block_half_size(block)[0] > LONG_BLOCK
     if slanted is None and not _straddled(m, block) and long:
         # a long block that neither grasp takes where it lies: out onto the work surface
         if (yield from _drag_out_and_pick(m, block)):
