@@ -61,10 +61,12 @@ def test_footprint_of_a_block_along_a_line():
 
 def test_a_compartment_block_by_the_wall_is_pushed_clear_and_lifted():
     env = DeskEnv(scene="D", obs_mode="state", task="lift_red_block_slider")
-    # door on the right: the left compartment is open, its wall at x = slider_x - travel
+    # door on the right: the left compartment is open, its wall at x = slider_x - travel; not
+    # deep in (a block deep in is raked forward instead, see below)
     wall = env.sim.variant.slider_x - env.sim.variant.slider_travel
-    _start(env, "lift_red_block_slider", 0, "red_block", wall + 0.065, 0.085, np.pi / 2, slider=0.0)
+    _start(env, "lift_red_block_slider", 0, "red_block", wall + 0.065, 0.065, np.pi / 2, slider=0.0)
     view = DeskView(env)
+    assert view.block_pos("red_block")[1] < plans.DEEP_RAKE_FROM_Y
     assert view.block_pos("red_block")[0] - wall < plans.HAND_HALF_LENGTH  # no room for the hand
     assert _run(env, "lift_red_block_slider")
     assert view.block_pos("red_block")[0] - wall > plans.HAND_HALF_LENGTH  # it was pushed out first
