@@ -72,6 +72,16 @@ def test_a_compartment_block_by_the_wall_is_pushed_clear_and_lifted():
     assert view.block_pos("red_block")[0] - wall > plans.HAND_HALF_LENGTH  # it was pushed out first
 
 
+def test_a_compartment_block_by_the_wall_deep_in_is_raked_forward_and_lifted():
+    env = DeskEnv(scene="D", obs_mode="state", task="lift_red_block_slider")
+    wall = env.sim.variant.slider_x - env.sim.variant.slider_travel
+    _start(env, "lift_red_block_slider", 0, "red_block", wall + 0.065, 0.085, np.pi / 2, slider=0.0)
+    view = DeskView(env)
+    ys: list[float] = []
+    assert _run(env, "lift_red_block_slider", watch=lambda: ys.append(float(view.block_pos("red_block")[1])))
+    assert min(ys) < plans.DEEP_RAKE_TO_Y + 0.01  # brought forward to the slanted pinch
+
+
 def test_a_long_drawer_block_under_the_desk_edge_is_dragged_out_and_lifted():
     env = DeskEnv(scene="D", obs_mode="state", task="lift_pink_block_drawer")  # pink: the long block in D
     env.reset(seed=0, options={"task": "lift_pink_block_drawer"})
