@@ -910,11 +910,16 @@ def drag_out_of_compartment(m: Motion, block: str, rot: np.ndarray, tcp: np.ndar
     yield from m.hold(6)
 
 
-def rake_out_of_compartment(m: Motion, block: str, rot: np.ndarray, tcp: np.ndarray) -> Actions:
+def rake_out_of_compartment(m: Motion, block: str) -> Generator[np.ndarray, None, bool]:
     """Pull a block lying deep in a compartment forward from behind (see :func:`_deep_rake_pose`),
     slanting away from the wall, until it lies at DEEP_RAKE_TO_Y, where the slanted pinch or
-    a push clear of the wall fits, and let it settle."""
+    a push clear of the wall fits, and let it settle; False (nothing done) where the
+    fingertips find no room behind it."""
     v = m.view
+    pose = _deep_rake_pose(m, block)
+    if pose is None:
+        return False
+    rot, tcp = pose
     yield from _down_behind(m, rot, tcp)
     p = v.block_pos(block)
     to_y = tcp[1] - p[1] + DEEP_RAKE_TO_Y - 0.02  # the TCP's, a little past where the block should stop
@@ -924,6 +929,7 @@ def rake_out_of_compartment(m: Motion, block: str, rot: np.ndarray, tcp: np.ndar
                       until=lambda: v.block_pos(block)[1] < DEEP_RAKE_TO_Y)
     yield from m.move(v.tcp_pos() + [0.0, 0.0, 0.06], rot, max_steps=30, tol=0.01, exact=True)
     yield from m.hold(8)
+    return True
 
 
 def _drag_out_and_pick(m: Motion, block: str) -> Generator[np.ndarray, None, bool]:
@@ -972,9 +978,7 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
             and abs(_compartment_grasp_x(m, block) - p[0]) > RAKE_BEFORE_PUSH:
         # a smaller block deep in and far from where the hand fits: forward to the slanted
         # pinch, which the front of the compartment leaves room for
-        deep = _deep_rake_pose(m, block)
-        if deep is not None:
-            yield from rake_out_of_compartment(m, block, *deep)
+        if (yield from rake_out_of_compartment(m, block)):
             slanted = _slanted_compartment_grasp(m, block)
     if slanted is None:
         yield from centre_in_compartment(m, block)
@@ -985,9 +989,7 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
             return
     if slanted is None and not _straddled(m, block) and v.block_pos(block)[1] > DEEP_RAKE_FROM_Y:
         # neither grasp fits and it lies deep: rake it forward first
-        deep = _deep_rake_pose(m, block)
-        if deep is not None:
-            yield from rake_out_of_compartment(m, block, *deep)
+        if (yield from rake_out_of_compartment(m, block)):
             yield from centre_in_compartment(m, block)
             slanted = _slanted_compartment_grasp(m, block)
     if slanted is not None:  # a long block lying across the compartment
