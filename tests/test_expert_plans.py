@@ -14,7 +14,7 @@ from nvs_envs.envs.desk_env import DeskEnv
 from nvs_envs.experts import DeskView, make_expert
 from nvs_envs.experts import plans
 from nvs_envs.experts.motion import top_down
-from nvs_envs.scene.builder import TABLE_HALF_X
+from nvs_envs.scene.builder import TABLE_HALF_X, TABLE_Z
 from nvs_envs.state import DRAWER, SLIDER, block_slice
 
 
@@ -147,6 +147,26 @@ def test_a_leashed_move_keeps_the_target_near_the_hand():
         lags[leash] = worst
     assert lags[None] > 0.05  # a free target runs well ahead of the stretched-out arm
     assert lags[0.02] < 0.02 + 0.025  # at most one step (1.6 cm) beyond the leash
+
+
+def test_a_halting_move_held_short_of_its_pose_gives_up_soon_after_its_target_arrives():
+    steps = {}
+    for halt in (False, True):
+        env = DeskEnv(scene="D", obs_mode="state", task="lift_red_block_table")
+        env.reset(seed=0)
+        motion = make_expert("lift_red_block_table", env).motion
+        view, steps[halt] = motion.view, 0
+        # 3 cm into the work surface: the fingertips come to rest on it, the pose out of reach
+        for action in motion.move([0.2, -0.12, TABLE_Z - 0.03], top_down(np.pi / 2), max_steps=200, halt=halt):
+            env.step(action)
+            steps[halt] += 1
+        assert "table" in env.sim.contacts()["robot"]
+        # a pose within reach is still reached within the tolerance
+        for action in motion.move([0.1, -0.1, 0.6], top_down(np.pi / 2), max_steps=200, halt=halt):
+            env.step(action)
+        assert np.linalg.norm(view.tcp_pos() - [0.1, -0.1, 0.6]) < 0.006
+    assert steps[False] == 200  # waits out every step it is given
+    assert steps[True] < 100  # the target arrives within about 55 steps, and 5 still steps end it
 
 
 def test_a_drawer_grasp_stands_off_the_side_wall():

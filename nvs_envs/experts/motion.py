@@ -100,6 +100,11 @@ def facing_forward() -> np.ndarray:
     return euler_to_mat(np.array([-np.pi / 2, 0.0, 0.0]))
 
 
+HALT_STEPS = 5  # steps a halting move's hand stands still, its target arrived, before it gives up the tolerance
+HALT_MOVE = 0.001  # m: ... moving less than this over them
+HALT_TURN = 0.01  # rad: ... and turning less than this
+
+
 class Motion:
     """The primitives bound to one view, config and random generator."""
 
@@ -173,9 +178,13 @@ class Motion:
     def move(self, pos: np.ndarray, rot: np.ndarray | None = None, *, speed: float | None = None,
              tol: float = 0.006, rot_tol: float = 0.06, max_steps: int = 80,
              until: Callable[[], bool] | None = None, exact: bool = False, leash: float | None = None,
-             reach: bool = True) -> Actions:
+             reach: bool = True, halt: bool = True) -> Actions:
         """Drive the target to ``pos`` (and rotation ``rot``), then wait for the TCP to
-        arrive within ``tol`` m / ``rot_tol`` rad; stop early when ``until()`` holds.
+        arrive within ``tol`` m / ``rot_tol`` rad; stop early when ``until()`` holds, or (with
+        ``halt``) once the hand has stood still for HALT_STEPS steps after its target arrived:
+        a pose a little out of reach (fingertips come down on a surface above where the plan
+        put them, a hand stopped short of a handle) gains nothing from waiting out
+        ``max_steps``, and still frames teach a policy trained on the data nothing.
         ``exact`` keeps ``rot`` as given (grasps whose wrist turn was planned). With a
         ``leash`` the target waits while the TCP lags it by more than that many metres:
         where the arm, stretched out, swings joints 1 and 3 against their torque limits, a
@@ -184,14 +193,24 @@ class Motion:
         pos = np.asarray(pos, float)
         rot = self._resolve(rot, pos, exact, reach)
         s = self._speed(speed)
+        still: list[tuple[np.ndarray, np.ndarray]] = []  # the hand's poses since its target arrived
         for _ in range(max_steps):
             if until is not None and until():
                 return
             v = self.view
             err = np.linalg.norm(v.tcp_pos() - pos)
             rerr = 0.0 if rot is None else _angle(v.tcp_mat(), rot)
-            if err < tol and rerr < rot_tol and np.linalg.norm(v.target_pos() - pos) < 1e-3:
+            arrived = np.linalg.norm(v.target_pos() - pos) < 1e-3
+            if err < tol and rerr < rot_tol and arrived:
                 return
+            if halt and arrived and (rot is None or _angle(v.target_mat(), rot) < HALT_TURN):
+                still.append((v.tcp_pos(), v.tcp_mat()))
+                del still[:-HALT_STEPS]
+                if len(still) == HALT_STEPS and np.linalg.norm(still[-1][0] - still[0][0]) < HALT_MOVE \
+                        and _angle(still[0][1], still[-1][1]) < HALT_TURN:
+                    return
+            else:
+                still.clear()
             action = self._action(pos, rot, s)
             if leash is not None and np.linalg.norm(v.target_pos() - v.tcp_pos()) > leash:
                 action[:3] = 0.0

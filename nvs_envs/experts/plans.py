@@ -463,7 +463,10 @@ def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0
         yield from m.grip(close=False)
         p = v.block_pos(block)
         grasp = np.array([p[0], p[1], p[2] + (DRAWER_GRASP_RISE if _in_drawer(p) else -0.004)]) + shift
-        yield from m.move(m.jitter(grasp, contact=True), rot, speed=m.config.fine_speed, max_steps=60, exact=exact)
+        # not halted: a hand held up on the block's edge or a drawer wall slips down beside the block
+        # as it presses on (halted here, A's drawer lifts lost 4 starts in 100)
+        yield from m.move(m.jitter(grasp, contact=True), rot, speed=m.config.fine_speed, max_steps=60, exact=exact,
+                          halt=False)
         yield from m.grip(close=True)
         if v.held_block() == block:
             break
