@@ -11,7 +11,7 @@ import numpy as np
 
 from nvs_envs import EP_LEN
 from nvs_envs.envs.desk_env import DeskEnv
-from nvs_envs.experts import DeskView, make_expert
+from nvs_envs.experts import DeskView, ExpertConfig, make_expert
 from nvs_envs.experts import plans
 from nvs_envs.experts.motion import top_down
 from nvs_envs.scene.builder import TABLE_HALF_X, TABLE_Z
@@ -167,6 +167,22 @@ def test_a_halting_move_held_short_of_its_pose_gives_up_soon_after_its_target_ar
         assert np.linalg.norm(view.tcp_pos() - [0.1, -0.1, 0.6]) < 0.006
     assert steps[False] == 200  # waits out every step it is given
     assert steps[True] < 100  # the target arrives within about 55 steps, and 5 still steps end it
+
+
+def test_a_noisy_expert_grips_the_drawer_handle_where_the_arm_reaches_it_level():
+    # in D the arm stops 2 cm short of the handle with the fingers level, and with DART-style
+    # action noise they slipped off its front edge in 7 of 10 starts; pointing 0.2 rad down they reach it
+    env = DeskEnv(scene="D", obs_mode="state", task="open_drawer")
+    opened = 0
+    for seed in range(6):
+        env.reset(seed=seed)
+        expert = make_expert("open_drawer", env, np.random.default_rng(seed), ExpertConfig.noisy(0.5))
+        for _ in range(EP_LEN):
+            *_, info = env.step(expert.act())
+            if info["is_success"]:
+                opened += 1
+                break
+    assert opened == 6
 
 
 def test_a_drawer_grasp_stands_off_the_side_wall():

@@ -95,9 +95,10 @@ def _tilt_x(angle: float) -> np.ndarray:
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
-def facing_forward() -> np.ndarray:
-    """TCP rotation pointing the fingers along +y (away from the robot), closing along z."""
-    return euler_to_mat(np.array([-np.pi / 2, 0.0, 0.0]))
+def facing_forward(down: float = 0.0) -> np.ndarray:
+    """TCP rotation pointing the fingers along +y (away from the robot), closing along z;
+    ``down`` tilts the fingers that many rad below level."""
+    return _tilt_x(-down) @ euler_to_mat(np.array([-np.pi / 2, 0.0, 0.0]))
 
 
 HALT_STEPS = 5  # steps a halting move's hand stands still, its target arrived, before it gives up the tolerance

@@ -105,6 +105,8 @@ DEEP_RAKE_SLANT = 0.5  # rad off -y toward the compartment's middle that the rak
 DRAG_OUT_Z = -0.008  # m above a block's top a dragging hand comes down to where it fits (more of its back to pull)
 DRAG_OUT_YS = (-0.12, -0.07, -0.03)  # block y a drag out of a compartment brings it to, farthest first
 HANDLE_GRIP_OFFSET = 0.006  # m in front of the door handle's centre line to grip it
+DRAWER_GRIP_DOWN = 0.2  # rad the fingers gripping the drawer handle point below level: level, the arm stops
+# 2 cm short of the handle in D and B (the fingertips then hold only its front edge and, with action noise, slip)
 DRAWER_INNER_FROM_HANDLE = 0.05  # m from the drawer handle's centre back to its front wall's inner face
 DRAWER_GRASP_RISE = 0.008  # m above a drawer block's middle it is grasped: the hand then passes over the drawer's walls
 DRAWER_NARROW = 0.16  # m of open drawer span below which a hand placing into it lies along x
@@ -1433,7 +1435,7 @@ def drawer(m: Motion, sign: int) -> Actions:
     v = m.view
     yield from m.lift_clear()
     yield from m.grip(close=False)
-    rot = facing_forward()
+    rot = facing_forward(DRAWER_GRIP_DOWN)
     h = v.geom_pos("drawer_handle")
     # turn the hand from top-down to level only from the initial arm posture
     yield from m.home()
