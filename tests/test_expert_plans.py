@@ -3,7 +3,7 @@ wall, the door's edge or deep in (raked forward), far out or lying across; drawe
 the desk edge, by a side wall or against the front wall; a part-way door in the way of a full
 hand; a block under the door's handle; the button in a push's way (and the slanted push toward
 the cabinet); a block raked out to be turned; a block stacked close in front of the door; a
-block in a part-open drawer."""
+block in a part-open drawer; a move held short of its pose; the drawer handle under action noise."""
 
 from __future__ import annotations
 
@@ -30,8 +30,8 @@ def _start(env: DeskEnv, task: str, seed: int, block: str, x: float, y: float, y
     env.reset(options={"task": task, "scene_obs": scene})
 
 
-def _run(env: DeskEnv, task: str, seed: int = 0, watch=None) -> bool:
-    expert = make_expert(task, env, np.random.default_rng(seed))
+def _run(env: DeskEnv, task: str, seed: int = 0, watch=None, config: ExpertConfig = ExpertConfig()) -> bool:
+    expert = make_expert(task, env, np.random.default_rng(seed), config)
     for _ in range(EP_LEN):
         *_, info = env.step(expert.act())
         if watch is not None:
@@ -169,19 +169,14 @@ def test_a_halting_move_held_short_of_its_pose_gives_up_soon_after_its_target_ar
     assert steps[True] < 100  # the target arrives within about 55 steps, and 5 still steps end it
 
 
-def test_a_noisy_expert_grips_the_drawer_handle_where_the_arm_reaches_it_level():
+def test_a_noisy_expert_opens_the_drawer_gripping_its_handle_with_the_fingers_pointing_down():
     # in D the arm stops 2 cm short of the handle with the fingers level, and with DART-style
-    # action noise they slipped off its front edge in 7 of 10 starts; pointing 0.2 rad down they reach it
+    # action noise they slipped off its front edge in half the starts (4 of these 6)
     env = DeskEnv(scene="D", obs_mode="state", task="open_drawer")
     opened = 0
     for seed in range(6):
         env.reset(seed=seed)
-        expert = make_expert("open_drawer", env, np.random.default_rng(seed), ExpertConfig.noisy(0.5))
-        for _ in range(EP_LEN):
-            *_, info = env.step(expert.act())
-            if info["is_success"]:
-                opened += 1
-                break
+        opened += _run(env, "open_drawer", seed, config=ExpertConfig.noisy(0.5))
     assert opened == 6
 
 
