@@ -185,7 +185,8 @@ class Motion:
         ``halt``) once the hand has stood still for HALT_STEPS steps after its target arrived:
         a pose a little out of reach (fingertips come down on a surface above where the plan
         put them, a hand stopped short of a handle) gains nothing from waiting out
-        ``max_steps``, and still frames teach a policy trained on the data nothing.
+        ``max_steps``. (Under action noise the target never settles within 1 mm of ``pos``,
+        so a noisy expert's moves do not halt.)
         ``exact`` keeps ``rot`` as given (grasps whose wrist turn was planned). With a
         ``leash`` the target waits while the TCP lags it by more than that many metres:
         where the arm, stretched out, swings joints 1 and 3 against their torque limits, a
@@ -204,7 +205,8 @@ class Motion:
             arrived = np.linalg.norm(v.target_pos() - pos) < 1e-3
             if err < tol and rerr < rot_tol and arrived:
                 return
-            if halt and arrived and (rot is None or _angle(v.target_mat(), rot) < HALT_TURN):
+            turned = rot is None or _angle(v.target_mat(), rot) < HALT_TURN  # the target's rotation arrived too
+            if halt and arrived and turned:
                 still.append((v.tcp_pos(), v.tcp_mat()))
                 del still[:-HALT_STEPS]
                 if len(still) == HALT_STEPS and np.linalg.norm(still[-1][0] - still[0][0]) < HALT_MOVE \
