@@ -15,7 +15,9 @@ from nvs_envs.experts import DeskView, ExpertConfig, make_expert
 from nvs_envs.experts import plans
 from nvs_envs.experts.motion import top_down
 from nvs_envs.scene.builder import TABLE_HALF_X, TABLE_Z
+from nvs_envs.scene.variants import BLOCKS
 from nvs_envs.state import DRAWER, SLIDER, block_slice
+from nvs_envs.tasks.symbolic import DRAWER_FLOOR_Z
 
 
 def _start(env: DeskEnv, task: str, seed: int, block: str, x: float, y: float, yaw: float, **joints: float):
@@ -31,14 +33,21 @@ def _start(env: DeskEnv, task: str, seed: int, block: str, x: float, y: float, y
 
 
 def _run(env: DeskEnv, task: str, seed: int = 0, watch=None, config: ExpertConfig = ExpertConfig()) -> bool:
+    """Run the expert of ``task`` until the task succeeds (True) or EP_LEN steps pass (False);
+    either way no block may have left the desk (fallen below the drawer's floor)."""
     expert = make_expert(task, env, np.random.default_rng(seed), config)
+    view = DeskView(env)
+    done = False
     for _ in range(EP_LEN):
         *_, info = env.step(expert.act())
         if watch is not None:
             watch()
         if info["is_success"]:
-            return True
-    return False
+            done = True
+            break
+    fallen = [b for b in BLOCKS if view.block_pos(b)[2] < DRAWER_FLOOR_Z]
+    assert not fallen, f"{fallen} fell off the desk during {task}"
+    return done
 
 
 def test_hand_box_lies_along_the_closing_axis():
@@ -60,6 +69,10 @@ def test_footprint_of_a_block_along_a_line():
 
 
 def test_a_compartment_block_by_the_wall_is_pushed_clear_and_lifted():
+    # The route is the point here: this start is the one that exercises the fingertip push along
+    # x (centre_in_compartment); the slanted pinch could take the block too, and does on
+    # mujoco 4.2, where the fingertips stall on the block after 1.2 cm of the push (one reason
+    # the physics is pinned, see pyproject.toml).
     env = DeskEnv(scene="D", obs_mode="state", task="lift_red_block_slider")
     # door on the right: the left compartment is open, its wall at x = slider_x - travel; not
     # deep in (a block deep in is raked forward instead, see below)

@@ -1,4 +1,5 @@
-"""One checkpoint file per run: model name and version, config, weights, normalisation stats, train state.
+"""One checkpoint file per run: model name and version, config, weights, normalisation stats, train
+state, and the versions that wrote it (``versions``: torch, mujoco, numpy, the project's revision).
 
 The same file resumes training and loads the agent. It is written atomically (temp file +
 rename), so a killed run leaves the previous checkpoint intact. Loading checks the file
@@ -17,6 +18,7 @@ from typing import Any
 import torch
 
 from nvs_agents.models import MODELS, PolicyModel, config_from_dict
+from nvs_envs.provenance import versions
 
 FORMAT = "nvs-agents-checkpoint"
 FORMAT_VERSION = 1
@@ -35,7 +37,7 @@ def save_checkpoint(path: str | Path, model: PolicyModel, variant: str, stats: d
         "format": FORMAT, "format_version": FORMAT_VERSION, "model": model.name, "model_version": model.version,
         "variant": variant, "config": dataclasses.asdict(model.config),
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-        "stats": stats, "train": train or {}, "metadata": metadata or {},
+        "stats": stats, "train": train or {}, "metadata": metadata or {}, "versions": versions("torch"),
     }
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     os.close(fd)

@@ -283,7 +283,8 @@ def train(data: str | Path | Store, variant: str, preset: str = "smoke", seed: i
     data_set = WindowDataset(store, model.frame_keys(), model.image_sizes(), model.context, language.encode, stats,
                              progress=progress, scenes=scenes)
     metadata = {"data": str(data) if isinstance(data, (str, Path)) else repr(data), "n_frames": data_set.n_frames,
-                "n_annotations": len(data_set.bounds), "scenes": list(data_set.scenes)}
+                "n_annotations": len(data_set.bounds), "scenes": list(data_set.scenes),
+                "data_versions": getattr(store, "versions", None)}
     run = _Run(model, variant, p, seed, out, data_set.stats, dev, metadata, payload["train"] if payload else None,
                progress)
     if vae_from is not None and payload is None:

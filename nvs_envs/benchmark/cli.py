@@ -22,6 +22,7 @@ from nvs_envs.benchmark.results import compare_table, format_table
 from nvs_envs.benchmark.runner import NVS_WRAPPER, PHRASINGS, EvalConfig, evaluate
 from nvs_envs.benchmark.sequences import NUM_CHAINS
 from nvs_envs.envs.desk_env import OBS_MODES
+from nvs_envs.provenance import differing
 from nvs_envs.scene.variants import SCENES
 
 
@@ -92,6 +93,7 @@ def compare_main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", default=None, help="also write the table to this markdown file")
     args = p.parse_args(argv)
     groups: dict[str, list[dict[str, Any]]] = {}
+    made_with: dict[str, dict[str, Any] | None] = {}
     for item in args.results:
         label, _, pattern = item.partition("=") if "=" in item else ("", "", item)
         paths = sorted(glob.glob(pattern)) or [pattern]
@@ -105,6 +107,12 @@ def compare_main(argv: Sequence[str] | None = None) -> int:
                 print(f"nvs-compare: error: {path!r} is not an nvs-eval results.json", file=sys.stderr)
                 return 2
             groups.setdefault(label or _label(results), []).append(results)
+            made_with[path] = results.get("versions")
+    mismatch = differing(made_with, "mujoco")
+    if mismatch:
+        listed = ", ".join(f"{path}: {version}" for path, version in mismatch.items())
+        print(f"nvs-compare: warning: these results were made with different mujoco versions ({listed}); "
+              "physics differs between releases, so their rows are not strictly comparable", file=sys.stderr)
     table = compare_table(groups)
     print(table)
     if args.out:

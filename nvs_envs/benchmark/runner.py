@@ -34,13 +34,14 @@ import numpy as np
 from tqdm import tqdm
 
 from nvs_envs import EP_LEN
-from nvs_envs.benchmark.agents import AgentSource, check_agent_spec
+from nvs_envs.benchmark.agents import BUILTIN_AGENTS, AgentSource, check_agent_spec
 from nvs_envs.benchmark.chain_env import DeskChainEnv
 from nvs_envs.benchmark.eval_reset import SETTLE_STEPS
 from nvs_envs.benchmark.results import plot_results, summarize
 from nvs_envs.benchmark.sequences import NUM_CHAINS, SEQUENCE_SEED, Chain, chains_digest, sample_chains
 from nvs_envs.benchmark.video import ChainVideo
 from nvs_envs.envs.desk_env import OBS_MODES
+from nvs_envs.provenance import package_version, versions
 from nvs_envs.scene.variants import SCENES
 
 RESULTS_VERSION = 1
@@ -112,11 +113,11 @@ class EvalConfig:
         object.__setattr__(self, "wrappers", tuple(WrapperSpec.parse(w) for w in self.wrappers))
 
     def to_json(self) -> dict[str, Any]:
-        """The identity of the results: this config, the protocol constants and the chains' digest."""
+        """The identity of the results: this config, the protocol constants, the chains' digest and the physics."""
         out = dataclasses.asdict(self)
         out["wrappers"] = [w.to_json() for w in self.wrappers]
         out.update(version=RESULTS_VERSION, settle_steps=SETTLE_STEPS, sequence_seed=SEQUENCE_SEED,
-                   chains_digest=chains_digest(sample_chains(self.num_chains)))
+                   chains_digest=chains_digest(sample_chains(self.num_chains)), mujoco=package_version("mujoco"))
         return json.loads(json.dumps(out))
 
 
@@ -473,7 +474,9 @@ def evaluate(config: EvalConfig, out: str | Path | None = None, *, workers: int 
         bar.close()
         store.close()
     wall = time.perf_counter() - start
-    results = {"config": config_json, **summarize(store.records.values()),
+    learned = config.agent not in BUILTIN_AGENTS  # a checkpoint or a user's factory: torch may decide its actions
+    results = {"config": config_json, "versions": versions(*(("torch",) if learned else ())),
+               **summarize(store.records.values()),
                "timing": {"workers": int(workers), "chains_run": len(todo), "wall_s": round(wall, 3),
                           "chains_per_minute": round(60 * len(todo) / wall, 2) if todo and wall > 0 else None}}
     if out is not None:

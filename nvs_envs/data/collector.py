@@ -34,6 +34,7 @@ from tqdm import tqdm
 from nvs_envs import EP_LEN
 from nvs_envs.data.replay import pack_state
 from nvs_envs.data.store import Annotation, DatasetWriter, frame_keys
+from nvs_envs.provenance import package_version
 from nvs_envs.scene.variants import SCENES
 from nvs_envs.tasks import TASK_NAMES, feasible_tasks, get_task, sample_phrasing, symbolic_state
 
@@ -242,8 +243,9 @@ def _factory_name(factory: ExpertFactory | None) -> str:
 
 
 def file_config(config: CollectConfig, expert_factory: ExpertFactory | None = None) -> dict[str, Any]:
-    """The config stored in (and matched against) the dataset file."""
-    return {**config.to_dict(), "expert_factory": _factory_name(expert_factory)}
+    """The config stored in (and matched against) the dataset file: another mujoco's physics
+    would not replay the stored actions, so its version is part of it."""
+    return {**config.to_dict(), "expert_factory": _factory_name(expert_factory), "mujoco": package_version("mujoco")}
 
 
 def _worker_init(parent: int) -> None:

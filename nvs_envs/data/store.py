@@ -10,7 +10,8 @@ Layout (the contract is notes/dataset_api.md): per-frame datasets along axis 0 (
 uint8, depth float32 metres, state and actions float32), group ``episodes`` (start, stop,
 scene, seed, and ``start_state``: the full simulator state of each episode's first frame, see
 :mod:`nvs_envs.data.replay`), group ``lang`` (start, stop, task, phrasing, episode), and root
-attrs with the committed counts ``n_frames``, ``n_episodes``, ``n_annotations``.
+attrs with the committed counts ``n_frames``, ``n_episodes``, ``n_annotations``, the
+collection ``config`` and the ``versions`` that made the file (JSON).
 
 Chunking and compression were chosen by measurement (benchmarks/collect_speed.py on expert
 play data; raw RGB + state is 141 kB/step): images and depth in chunks of 16 frames, vectors
@@ -41,6 +42,7 @@ import numpy as np
 
 from nvs_envs.cameras import GRIPPER, STATIC
 from nvs_envs.errors import NvsEnvsError
+from nvs_envs.provenance import versions
 from nvs_envs.scene.variants import SCENES
 from nvs_envs.state import ROBOT_OBS_DIM, SCENE_OBS_DIM
 
@@ -168,6 +170,7 @@ class PlayDataset:
         try:
             self.n_frames, self.n_episodes, self.n_annotations, self.keys = _committed(f, self.path)
             self.config: dict[str, Any] = json.loads(f.attrs["config"])
+            self.versions: dict[str, Any] | None = json.loads(f.attrs["versions"]) if "versions" in f.attrs else None
             self.fps = int(f.attrs["fps"])
             self.compression = str(f.attrs.get("compression", ""))
             self.episodes = self._read_episodes(f)
@@ -304,7 +307,7 @@ class DatasetWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with h5py.File(tmp, "w", fs_strategy="none") as f:
             f.attrs.update(format=FORMAT, version=VERSION, fps=FPS, n_frames=0, n_episodes=0, n_annotations=0,
-                           config=self.config_json, depth="depth_static" in self.keys,
+                           config=self.config_json, versions=json.dumps(versions()), depth="depth_static" in self.keys,
                            novel="rgb_novel" in self.keys, compression=compression)
             comp = {} if compression == "none" else {"compression": compression}
             if compression == "gzip":
