@@ -316,7 +316,7 @@ def test_export_import_round_trip(tmp_path):
     frame = np.load(out / "episode_0000008.npz")
     assert set(frame.files) == set(frame_keys(True, False)) and frame["rgb_static"].shape == (200, 200, 3)
     lang = np.load(out / "lang_annotations" / "auto_lang_ann.npy", allow_pickle=True).item()
-    assert set(lang["language"]) == {"ann", "task"} and lang["info"]["indx"][:2] == [(0, 1), (1, 5)]
+    assert set(lang["language"]) == {"ann", "task"} and lang["info"]["indx"][:2] == [(0, 1), (1, 5)]  # no encoder
     yaml = pytest.importorskip("yaml")  # a reader CALVIN code would use
     stats = yaml.safe_load((out / "statistics.yaml").read_text())
     with open_dataset(src) as a:
@@ -347,6 +347,66 @@ def test_export_clips_windows_to_calvin_length(tmp_path):
     assert lang["info"]["indx"] == [(0, 1), (6, 8)]  # [0, 2) stays, [1, 9) keeps its last 3 frames
     with pytest.raises(ValueError, match="not empty"):
         export_calvin(src, tmp_path / "c", progress=False)
+
+
+def _hash_encoder(texts):
+    """A stand-in sentence encoder: a fixed 8-d vector per text, from its characters."""
+    return np.array([[(sum(map(ord, t)) * (k + 1)) % 97 / 97 for k in range(8)] for t in texts], np.float32)
+
+
+def test_export_writes_language_embeddings_as_calvins_loader_reads_them(tmp_path):
+    from nvs_envs.tasks import TASK_NAMES
+    from nvs_envs.tasks.language import eval_phrasing
+
+    src, out, back = tmp_path / "d.h5", tmp_path / "calvin", tmp_path / "back.h5"
+    write_synthetic(src, lens=(5, 7), scenes=("D", "D"))
+    export_calvin(src, out, progress=False, encoder=_hash_encoder)
+    lang = np.load(out / "lang_annotations" / "auto_lang_ann.npy", allow_pickle=True).item()
+    # what calvin_agent/datasets/disk_dataset.py reads: info.indx, and language.emb[i][0] per window
+    indx, emb, ann = lang["info"]["indx"], lang["language"]["emb"], lang["language"]["ann"]
+    assert isinstance(emb, np.ndarray) and emb.dtype == np.float32 and emb.shape == (len(indx), 1, 8)
+    assert len(ann) == len(lang["language"]["task"]) == len(indx) == 4
+    for i, text in enumerate(ann):
+        np.testing.assert_array_equal(emb[i][0], _hash_encoder([text])[0])
+    # what CALVIN's rollouts read (load_lang_embeddings): {task: {"emb", "ann"}}, ann[0] the phrasing
+    embeddings = np.load(out / "lang_annotations" / "embeddings.npy", allow_pickle=True).item()
+    assert set(embeddings) == set(TASK_NAMES)
+    for task, entry in embeddings.items():
+        assert entry["ann"] == [eval_phrasing(task)] and entry["emb"].shape == (1, 1, 8)
+        np.testing.assert_array_equal(entry["emb"][0, 0], _hash_encoder(entry["ann"])[0])
+    yaml = pytest.importorskip("yaml")
+    validation = yaml.safe_load((out / "lang_annotations" / "new_playtable_validation.yaml").read_text())
+    assert validation == {t: [eval_phrasing(t)] for t in TASK_NAMES}
+    import_calvin(out, back, progress=False)  # the embeddings do not stop an import, the texts come back
+    with open_dataset(src) as a, open_dataset(back) as b:
+        assert sorted(x.phrasing for x in b.annotations) == sorted(x.phrasing for x in a.annotations)
+
+
+def test_export_cli_embeds_with_the_installed_encoder_or_says_why_not(tmp_path, capsys, monkeypatch):
+    from nvs_envs.data import calvin
+
+    src = tmp_path / "d.h5"
+    write_synthetic(src, lens=(5,), scenes=("D",))
+    monkeypatch.setattr(calvin, "find_text_encoder", lambda: None)
+    cli_main(["export", str(src), str(tmp_path / "plain")])
+    err = capsys.readouterr().err
+    said = [line for line in err.splitlines() if "language.emb" in line]
+    assert len(said) == 1 and "nvs-desk[agents]" in said[0]  # one clear line
+    lang = np.load(tmp_path / "plain" / "lang_annotations" / "auto_lang_ann.npy", allow_pickle=True).item()
+    assert "emb" not in lang["language"]
+    monkeypatch.setattr(calvin, "find_text_encoder", lambda: ("hash", _hash_encoder))
+    cli_main(["export", str(src), str(tmp_path / "embedded")])
+    assert "language embeddings: hash" in capsys.readouterr().out
+    assert (tmp_path / "embedded" / "lang_annotations" / "embeddings.npy").exists()
+
+
+def test_the_agents_package_offers_its_minilm_encoder_to_the_export():
+    pytest.importorskip("sentence_transformers")
+    from nvs_envs.data.calvin import find_text_encoder
+
+    name, encoder = find_text_encoder()
+    emb = encoder(["open the drawer", "push the button"])
+    assert name == "minilm" and emb.shape == (2, 384) and emb.dtype == np.float32
 
 
 # ---------------------------------------------------------------- CLI

@@ -7,16 +7,24 @@ depth_gripper when recorded, rgb_novel and novel_theta when recorded), ``ep_star
 last]}), ``statistics.yaml`` (mean, std, min, max of robot_obs, scene_obs, actions and
 rel_actions, and CALVIN's ``act_min_bound`` / ``act_max_bound`` of the absolute actions; no
 hydra ``_target_`` transform entries) and
-``lang_annotations/auto_lang_ann.npy`` with ``language.ann``, ``language.task`` and
-``info.indx`` (inclusive (start, end) pairs). ``language.emb`` is left out: the agents package
-computes the sentence embeddings. CALVIN keeps each scene's frames contiguous, so episodes are
+``lang_annotations/auto_lang_ann.npy`` with ``language.ann``, ``language.task``,
+``info.indx`` (inclusive (start, end) pairs) and, given a sentence encoder, ``language.emb``
+(float32, one (1, D) embedding per annotation, as CALVIN's language datasets read it);
+``lang_annotations/new_playtable_validation.yaml`` (each task's evaluation phrasing) and, with
+an encoder, ``lang_annotations/embeddings.npy`` ({task: {"emb": (1, 1, D), "ann": [phrasing]}},
+what CALVIN's rollouts condition on). This package has no encoder of its own (it stays free of
+torch): installed packages offer one under the entry-point group ``nvs_desk.text_encoders``
+(``nvs-desk[agents]`` offers MiniLM), see :func:`find_text_encoder`. CALVIN keeps each scene's frames contiguous, so episodes are
 written grouped by scene (in file order within a scene). Two extra files, which CALVIN code
 ignores, keep what its layout has no place for: ``ep_seeds.npy`` and ``ep_start_states.npy``.
 """
 
 from __future__ import annotations
 
+import json
 import os
+from collections.abc import Callable, Sequence
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -24,10 +32,37 @@ from tqdm import tqdm
 
 from nvs_envs.data.store import DatasetError, DatasetWriter, PlayDataset, frame_keys, open_dataset
 from nvs_envs.scene.variants import SCENES
+from nvs_envs.tasks import TASK_NAMES
+from nvs_envs.tasks.language import eval_phrasing
 
 VECTOR_KEYS = ("robot_obs", "scene_obs", "actions", "rel_actions")
 CALVIN_WINDOW = 64  # CALVIN's language windows are at most this many frames, ending at the task's end
 SCENE_PREFIX = "calvin_scene_"
+ENCODER_GROUP = "nvs_desk.text_encoders"  # entry points: factories of texts -> (N, D) float32 embeddings
+VALIDATION_YAML = "new_playtable_validation.yaml"
+
+TextEncoder = Callable[[Sequence[str]], np.ndarray]
+
+
+def find_text_encoder() -> tuple[str, TextEncoder] | None:
+    """(name, encoder) of the first (by name) sentence encoder that an installed package offers
+    under ENCODER_GROUP and whose dependencies are installed (its factory raises ImportError
+    where they are not), or None."""
+    for ep in sorted(metadata.entry_points(group=ENCODER_GROUP), key=lambda ep: ep.name):
+        try:
+            return ep.name, ep.load()()
+        except ImportError:
+            continue
+    return None
+
+
+def _embed(encoder: TextEncoder, texts: Sequence[str]) -> np.ndarray:
+    """(N, 1, D) float32 embeddings of ``texts``, CALVIN's shape for a sentence's embedding."""
+    emb = np.asarray(encoder(list(texts)), dtype=np.float32)
+    if emb.ndim != 2 or len(emb) != len(texts):
+        raise ValueError(f"a text encoder must return (N, D) embeddings for N texts; got shape {emb.shape} "
+                         f"for {len(texts)} texts")
+    return emb[:, None, :]
 
 
 def _npz(path: Path, compress: bool, arrays: dict[str, np.ndarray]) -> None:
@@ -35,11 +70,14 @@ def _npz(path: Path, compress: bool, arrays: dict[str, np.ndarray]) -> None:
 
 
 def export_calvin(src: str | os.PathLike | PlayDataset, out_dir: str | os.PathLike, *,
-                  max_window: int | None = CALVIN_WINDOW, compress: bool = False, progress: bool = True) -> Path:
+                  max_window: int | None = CALVIN_WINDOW, compress: bool = False, progress: bool = True,
+                  encoder: TextEncoder | None = None) -> Path:
     """Write dataset ``src`` as a CALVIN split folder ``out_dir`` (which must be empty or absent).
 
     Language windows longer than ``max_window`` keep their last ``max_window`` frames (CALVIN's
-    convention); ``max_window=None`` keeps whole windows.
+    convention); ``max_window=None`` keeps whole windows. With ``encoder`` (texts -> (N, D)
+    embeddings, e.g. from :func:`find_text_encoder`) the annotations and the evaluation
+    phrasings are embedded too.
     """
     ds = src if isinstance(src, PlayDataset) else open_dataset(src)
     out = Path(out_dir)
@@ -86,6 +124,14 @@ def export_calvin(src: str | os.PathLike | PlayDataset, out_dir: str | os.PathLi
         ann.append(a.phrasing)
         task.append(a.task)
     lang = {"language": {"ann": ann, "task": task}, "info": {"indx": indx}}
+    phrasings = {t: [eval_phrasing(t)] for t in TASK_NAMES}
+    (out / "lang_annotations" / VALIDATION_YAML).write_text(
+        "# each task's evaluation phrasing (nvs-collect export)\n"
+        + "".join(f"{t}: [{json.dumps(p[0])}]\n" for t, p in phrasings.items()))  # JSON strings are YAML
+    if encoder is not None:
+        lang["language"]["emb"] = _embed(encoder, ann)
+        embeddings = {t: {"emb": _embed(encoder, p), "ann": p} for t, p in phrasings.items()}
+        np.save(out / "lang_annotations" / "embeddings.npy", embeddings, allow_pickle=True)
     np.save(out / "lang_annotations" / "auto_lang_ann.npy", lang, allow_pickle=True)
     return out
 
