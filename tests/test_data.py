@@ -53,11 +53,12 @@ TINY = CollectConfig(scenes=("A", "D"), seed=3, tasks=LED_AND_DRAWER, tasks_per_
                      done_patience=2)
 
 
-def synthetic_episode(i: int, n: int, depth: bool = False, novel: bool = False) -> dict[str, np.ndarray]:
+def synthetic_episode(i: int, n: int, depth: bool = False, novel: bool = False,
+                      clean: bool = False) -> dict[str, np.ndarray]:
     """Frames whose values encode (episode, frame), so any misplaced row shows."""
     rng = np.random.default_rng(i)
     out = {}
-    for k in frame_keys(depth, novel):
+    for k in frame_keys(depth, novel, clean=clean):
         shape, dtype = FRAME_SPECS[k]
         base = (np.arange(n) + 100 * i).reshape((n,) + (1,) * len(shape))
         noise = rng.integers(0, 4, (n, *shape))
@@ -65,26 +66,27 @@ def synthetic_episode(i: int, n: int, depth: bool = False, novel: bool = False) 
     return out
 
 
-def write_synthetic(path, lens=(5, 7), scenes=("D", "A"), depth=False, novel=False, config=None):
-    with DatasetWriter(path, config or {"kind": "synthetic"}, depth=depth, novel=novel) as w:
+def write_synthetic(path, lens=(5, 7), scenes=("D", "A"), depth=False, novel=False, config=None, clean=False):
+    with DatasetWriter(path, config or {"kind": "synthetic"}, depth=depth, novel=novel, clean=clean) as w:
         for i, (n, scene) in enumerate(zip(lens, scenes)):
             anns = [Annotation(1, n - 1, "open_drawer", f"pull the drawer {i}"), {"start": 0, "stop": 2,
                     "task": "turn_on_led", "phrasing": f"press {i}"}]
-            w.append_episode(synthetic_episode(i, n, depth, novel), anns, scene=scene, seed=10 + i,
+            w.append_episode(synthetic_episode(i, n, depth, novel, clean), anns, scene=scene, seed=10 + i,
                              start_state=np.arange(20.0) + i)
 
 
 # ---------------------------------------------------------------- store
 def test_round_trip_and_windows(tmp_path):
     path = tmp_path / "d.h5"
-    write_synthetic(path, depth=True, novel=True)
+    write_synthetic(path, depth=True, novel=True, clean=True)
     with open_dataset(path) as ds:
         assert ds.n_frames == 12 and ds.n_episodes == 2 and ds.has_depth and ds.has_novel
         assert set(ds.keys) == set(FRAME_SPECS)
         assert [(e.start, e.stop, e.scene, e.seed) for e in ds.episodes] == [(0, 5, "D", 10), (5, 12, "A", 11)]
         assert ds.annotations[2] == Annotation(6, 11, "open_drawer", "pull the drawer 1", 1)
         assert ds.annotations[3] == Annotation(5, 7, "turn_on_led", "press 1", 1)
-        full = {k: np.concatenate([synthetic_episode(0, 5, True, True)[k], synthetic_episode(1, 7, True, True)[k]])
+        full = {k: np.concatenate([synthetic_episode(0, 5, True, True, True)[k],
+                                   synthetic_episode(1, 7, True, True, True)[k]])
                 for k in ds.keys}
         win = ds.window(3, 9)  # crosses the episode boundary
         for k in ds.keys:
@@ -205,7 +207,8 @@ def test_config_and_flags_mismatch(tmp_path):
 def test_collect_episode_records_and_labels():
     data = collect_episode(TINY, 1, ButtonPresser)
     f = data.frames
-    assert data.scene == "D" and set(f) == set(frame_keys(False, False))
+    assert data.scene == "D" and set(f) == set(frame_keys(False, False, clean=True))
+    np.testing.assert_array_equal(f["clean_actions"], f["rel_actions"])  # the stand-in has no noise to leave out
     n = data.n_steps
     assert f["rgb_static"].shape == (n, 200, 200, 3) and f["rgb_gripper"].shape == (n, 84, 84, 3)
     moved = np.abs(np.diff(f["rgb_gripper"].astype(np.int16), axis=0)).sum(axis=(1, 2, 3))
@@ -232,6 +235,48 @@ def test_depth_and_novel_view_recording(tmp_path):
         w = ds.window(0, ds.n_frames)
         assert w["depth_static"].dtype == np.float32 and 0.5 < float(w["depth_static"].min()) < 10.0
         assert w["rgb_novel"][0].any() and np.all(w["novel_theta"] > 0)  # frame 0 is a keyframe
+
+
+def test_a_noisy_expert_records_its_clean_actions_beside_the_executed_ones(tmp_path):
+    config = CollectConfig(scenes=("D",), seed=0, tasks=("open_drawer",), tasks_per_episode=1, images=False,
+                           expert={"action_noise": 0.1})
+    data = collect_episode(config, 0)
+    f = data.frames
+    assert set(f) == {"robot_obs", "scene_obs", "actions", "rel_actions", "clean_actions"}  # no images
+    noise = f["rel_actions"][:, :6] - f["clean_actions"][:, :6]
+    assert 0.05 < noise.std() < 0.15  # the DART noise, off the label
+    np.testing.assert_array_equal(f["clean_actions"][:, 6], f["rel_actions"][:, 6])
+    assert np.abs(f["clean_actions"]).max() <= 1.0
+
+
+def test_per_task_collection_reaches_every_task_in_turn_and_resumes(tmp_path):
+    tasks = ("turn_on_led", "turn_off_led", "open_drawer")
+    config = CollectConfig(scenes=("D",), seed=0, tasks=tasks, tasks_per_episode=1, cycle_tasks=True, images=False)
+    path = tmp_path / "p.h5"
+    summary = collect(config, path, per_task=1, progress=False)
+    with open_dataset(path) as ds:
+        firsts = [a.task for a in ds.annotations]
+        assert summary.n_episodes == 3 and firsts == list(tasks)  # episode i starts with task i mod 3
+    collect(config, path, per_task=2, progress=False)
+    with open_dataset(path) as ds:
+        counts = {t: sum(a.task == t for a in ds.annotations) for t in tasks}
+        assert counts == {t: 2 for t in tasks} and ds.n_episodes == 6
+    parallel = tmp_path / "q.h5"
+    collect(config, parallel, per_task=2, workers=2, progress=False)
+    with open_dataset(path) as a, open_dataset(parallel) as b:
+        assert a.n_frames == b.n_frames
+        np.testing.assert_array_equal(a.read("rel_actions", 0, a.n_frames), b.read("rel_actions", 0, b.n_frames))
+    with pytest.raises(ValueError, match="cycle_tasks"):
+        collect(CollectConfig(scenes=("D",), images=False), tmp_path / "x.h5", per_task=1, progress=False)
+
+
+def test_a_per_task_run_names_the_tasks_it_cannot_demonstrate(tmp_path):
+    config = CollectConfig(scenes=("D",), seed=0, tasks=("turn_on_led", "open_drawer"), tasks_per_episode=1,
+                           cycle_tasks=True, images=False, subtask_steps=5)  # 5 steps: nothing succeeds
+    with pytest.raises(RuntimeError, match=r"open_drawer \(0\).*turn_on_led \(0\)"):
+        collect(config, tmp_path / "p.h5", per_task=1, progress=False)
+    with open_dataset(tmp_path / "p.h5") as ds:  # what was collected is kept
+        assert ds.n_episodes == 3 * 2
 
 
 def test_worker_count_invariance(tmp_path):

@@ -1,8 +1,8 @@
 """Export a play dataset to CALVIN's folder layout and import one back (spec section 7).
 
 The folder is one CALVIN split (like CALVIN's ``training/``): ``episode_XXXXXXX.npz`` per
-frame (actions, rel_actions, robot_obs, scene_obs, rgb_static, rgb_gripper, depth_static and
-depth_gripper when recorded, rgb_novel and novel_theta when recorded), ``ep_start_end_ids.npy``
+frame (actions, rel_actions, robot_obs, scene_obs; rgb_static, rgb_gripper, clean_actions,
+depth_static and depth_gripper, rgb_novel and novel_theta when recorded), ``ep_start_end_ids.npy``
 (inclusive frame ranges), ``ep_lens.npy``, ``scene_info.npy`` ({"calvin_scene_X": [first,
 last]}), ``statistics.yaml`` (mean, std, min, max of robot_obs, scene_obs, actions and
 rel_actions, and CALVIN's ``act_min_bound`` / ``act_max_bound`` of the absolute actions; no
@@ -215,10 +215,11 @@ def import_calvin(src_dir: str | os.PathLike, out: str | os.PathLike, *, scene: 
                 labels[i].append({"start": int(s) - ranges[i][0], "stop": int(e) - ranges[i][0] + 1,
                                   "task": str(task), "phrasing": str(text)})
     first = _load_frame(src, ranges[0][0]) if ranges else {}
-    depth, novel = "depth_static" in first, "rgb_novel" in first
-    keys = frame_keys(depth, novel)
+    flags = {"depth": "depth_static" in first, "novel": "rgb_novel" in first, "images": "rgb_static" in first,
+             "clean": "clean_actions" in first}
+    keys = frame_keys(flags["depth"], flags["novel"], images=flags["images"], clean=flags["clean"])
     config = {"source": "calvin", "calvin_dir": str(src.resolve()), "default_scene": scene}
-    with DatasetWriter(out, config, depth=depth, novel=novel, compression=compression) as writer, \
+    with DatasetWriter(out, config, **flags, compression=compression) as writer, \
             tqdm(total=len(ranges), initial=writer.n_episodes, unit="ep", desc=f"import {src}",
                  disable=not progress) as bar:
         for i in range(writer.n_episodes, len(ranges)):

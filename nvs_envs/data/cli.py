@@ -1,13 +1,14 @@
 """``nvs-collect``: collect play data with the scripted experts, and move it to and from CALVIN's layout.
 
     nvs-collect --scenes A,B,C,D --steps 200000 --workers 2 --out data/play.h5 --seed 0
+    nvs-collect --scenes D --per-task 100 --tasks-per-episode 1 --noise 0.5 --workers 2 --out data/D.h5
     nvs-collect export data/play.h5 data/calvin_play/training
     nvs-collect import data/calvin_play/training data/play_again.h5
     nvs-collect replay data/play.h5 --episodes 0,1,2
     nvs-collect info data/play.h5
 
 Collection is resumable: rerun the same command and it continues after the last committed
-episode (a different config is refused; a raised --episodes / --steps extends the file).
+episode (a different config is refused; a raised --episodes / --steps / --per-task extends the file).
 """
 
 from __future__ import annotations
@@ -29,11 +30,18 @@ def _collect_parser() -> argparse.ArgumentParser:
     size = p.add_mutually_exclusive_group(required=True)
     size.add_argument("--episodes", type=int, help="collect until the file holds this many episodes")
     size.add_argument("--steps", type=int, help="collect until the file holds at least this many steps")
+    size.add_argument("--per-task", type=int, metavar="N",
+                      help="collect until every task has N successful demonstrations: episode i starts with task "
+                           "i mod (number of tasks), from a start where it is feasible")
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--out", required=True, help="output .h5 file (resumed if it exists)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--depth", action="store_true", help="also record depth_static / depth_gripper")
     p.add_argument("--novel-view", action="store_true", help="also record rgb_novel / novel_theta (warp backend)")
+    p.add_argument("--state-only", action="store_true",
+                   help="record no camera images (state, actions and labels only; no rendering, several times faster)")
+    p.add_argument("--no-clean-actions", action="store_true",
+                   help="do not record clean_actions, the expert's actions without their DART noise")
     p.add_argument("--tasks-per-episode", type=int, default=6, help="subtask attempts per episode (default 6)")
     p.add_argument("--max-episode-steps", type=int, default=None, help="step budget of an episode "
                    "(default 6 x 360)")
@@ -73,9 +81,10 @@ def _collect(argv: Sequence[str]) -> None:
     config = CollectConfig(scenes=tuple(s.strip() for s in a.scenes.split(",") if s.strip()), seed=a.seed,
                            depth=a.depth, novel_view=a.novel_view, tasks_per_episode=a.tasks_per_episode,
                            tasks=None if a.tasks is None else tuple(t.strip() for t in a.tasks.split(",")),
-                           expert=_expert_fields(a.noise, a.expert), **kwargs)
+                           expert=_expert_fields(a.noise, a.expert), images=not a.state_only,
+                           clean_actions=not a.no_clean_actions, cycle_tasks=a.per_task is not None, **kwargs)
     try:
-        s = collect(config, a.out, episodes=a.episodes, steps=a.steps, workers=a.workers,
+        s = collect(config, a.out, episodes=a.episodes, steps=a.steps, per_task=a.per_task, workers=a.workers,
                     compression=a.compression, progress=not a.no_progress)
     except KeyboardInterrupt:
         print(f"\ninterrupted: {a.out} keeps every committed episode; rerun the same command to continue",

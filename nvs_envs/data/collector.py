@@ -39,6 +39,7 @@ from nvs_envs.scene.variants import SCENES
 from nvs_envs.tasks import TASK_NAMES, feasible_tasks, get_task, sample_phrasing, symbolic_state
 
 MAX_RESETS = 100  # random starts tried for one where a task of the pool is feasible
+MAX_CYCLES_PER_DEMO = 3  # a per-task run gives up after this many cycles over the tasks per demonstration asked
 ExpertFactory = Callable[..., Any]  # (task, env, rng, config) -> object with act() and done
 
 
@@ -56,6 +57,9 @@ class CollectConfig:
     done_patience: int = 15  # steps to wait for the oracle after the expert's script ends
     tasks: tuple[str, ...] | None = None  # restrict the random choice to these tasks (None: all)
     expert: Mapping[str, Any] = field(default_factory=dict)  # ExpertConfig fields (noise, speed)
+    images: bool = True  # record the camera images (False: state only, no rendering, several times faster)
+    clean_actions: bool = True  # record the expert's action without its DART noise (the label) beside the executed one
+    cycle_tasks: bool = False  # episode i starts with task i mod len(tasks), from a start where it is feasible
 
     def __post_init__(self) -> None:
         scenes = tuple(str(s).upper() for s in self.scenes)
@@ -66,6 +70,8 @@ class CollectConfig:
         for name in ("tasks_per_episode", "max_episode_steps", "subtask_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if (self.depth or self.novel_view) and not self.images:
+            raise ValueError("depth and novel views need the camera images (images=True)")
         if self.done_patience < 0:
             raise ValueError(f"done_patience must be >= 0, got {self.done_patience}")
         if self.tasks is not None:
@@ -106,15 +112,16 @@ def episode_seeds(seed: int, index: int) -> tuple[int, np.random.Generator]:
     return int(env_ss.generate_state(1, np.uint32)[0]), np.random.default_rng(rng_ss)
 
 
-_ENVS: dict[tuple[str, bool, bool], Any] = {}  # one env per (scene, depth, novel) in each process
+_ENVS: dict[tuple[str, bool, bool, bool], Any] = {}  # one env per (scene, depth, novel, images) in each process
 
 
-def _env(scene: str, depth: bool, novel: bool):
-    key = (scene, depth, novel)
+def _env(scene: str, depth: bool, novel: bool, images: bool):
+    key = (scene, depth, novel, images)
     if key not in _ENVS:
         from nvs_envs.envs.desk_env import DeskEnv
 
-        env = DeskEnv(scene=scene, obs_mode="rgbd" if depth else "rgb", language=False)
+        obs_mode = "rgbd" if depth else "rgb" if images else "state"
+        env = DeskEnv(scene=scene, obs_mode=obs_mode, language=False)
         if novel:
             from nvs_envs.nvs import NovelViewObservation
 
@@ -139,20 +146,22 @@ class _Recorder:
     """Collects frames: each step closes the pending observation's frame with its actions."""
 
     def __init__(self, keys: tuple[str, ...]) -> None:
-        self.obs_keys = [k for k in keys if k not in ("actions", "rel_actions", "novel_theta")]
-        self.novel = "novel_theta" in keys
+        self.obs_keys = [k for k in keys if k not in ("actions", "rel_actions", "clean_actions", "novel_theta")]
+        self.novel, self.clean = "novel_theta" in keys, "clean_actions" in keys
         self.data: dict[str, list[np.ndarray]] = {k: [] for k in keys}
         self._pending: tuple[dict[str, Any], dict[str, Any]] | None = None
 
     def observe(self, obs: dict[str, Any], info: dict[str, Any]) -> None:
         self._pending = (obs, info)
 
-    def step(self, action: np.ndarray, robot_obs_after: np.ndarray) -> None:
+    def step(self, action: np.ndarray, clean: np.ndarray, robot_obs_after: np.ndarray) -> None:
         obs, info = self._pending
         for k in self.obs_keys:
             self.data[k].append(np.asarray(obs[k]))
         if self.novel:
             self.data["novel_theta"].append(np.float32(info["novel_theta"]))
+        if self.clean:
+            self.data["clean_actions"].append(clean)
         self.data["rel_actions"].append(action)
         self.data["actions"].append(np.concatenate([robot_obs_after[:6], action[6:]]).astype(np.float32))
 
@@ -173,11 +182,12 @@ def collect_episode(config: CollectConfig, index: int, expert_factory: ExpertFac
     expert_config = _expert_config(config)
     scene = config.scenes[index % len(config.scenes)]
     env_seed, rng = episode_seeds(config.seed, index)
-    env = _env(scene, config.depth, config.novel_view)
+    env = _env(scene, config.depth, config.novel_view, config.images)
     base = env.unwrapped
     sim = base.sim
     pool = TASK_NAMES if config.tasks is None else config.tasks
-    obs, info = env.reset(seed=env_seed)
+    first_task = pool[index % len(pool)] if config.cycle_tasks else None
+    obs, info = env.reset(seed=env_seed, options=None if first_task is None else {"task": first_task})
     snap = sim.snapshot()
     for _ in range(MAX_RESETS):  # a restricted task pool may need another start (the env's stream goes on)
         if any(t in pool for t in feasible_tasks(symbolic_state(snap, sim.variant))):
@@ -187,7 +197,7 @@ def collect_episode(config: CollectConfig, index: int, expert_factory: ExpertFac
     else:
         raise RuntimeError(f"episode {index}: none of the tasks {pool} is feasible from {MAX_RESETS} random starts")
     start_state = pack_state(base.get_state())
-    rec = _Recorder(frame_keys(config.depth, config.novel_view))
+    rec = _Recorder(frame_keys(config.depth, config.novel_view, images=config.images, clean=config.clean_actions))
     rec.observe(obs, info)
     steps = 0
     annotations: list[Annotation] = []
@@ -196,15 +206,16 @@ def collect_episode(config: CollectConfig, index: int, expert_factory: ExpertFac
         choices = [t for t in feasible_tasks(symbolic_state(snap, sim.variant)) if t in pool]
         if not choices:
             break
-        task = choices[int(rng.integers(len(choices)))]
+        task = first_task if first_task is not None and not attempts else choices[int(rng.integers(len(choices)))]
         oracle = get_task(task)
         expert = factory(task, base, rng.spawn(1)[0], expert_config)
         start_snap, first, idle, success = snap, steps, 0, False
         for _ in range(min(config.subtask_steps, config.max_episode_steps - steps)):
             action = _sendable(expert.act())
+            clean = _sendable(getattr(expert, "clean_action", action))  # a stand-in expert may have no clean action
             obs, _, _, _, info = env.step(action)
             snap = sim.snapshot()
-            rec.step(action, snap.robot_obs)
+            rec.step(action, clean, snap.robot_obs)
             rec.observe(obs, info)
             steps += 1
             if oracle.success(start_snap, snap):
@@ -262,50 +273,72 @@ def _worker_init(parent: int) -> None:
 
 
 def collect(config: CollectConfig, out: str | os.PathLike, *, episodes: int | None = None, steps: int | None = None,
-            workers: int = 1, expert_factory: ExpertFactory | None = None, compression: str = "lzf",
-            progress: bool = True) -> CollectSummary:
-    """Collect into ``out`` until it holds ``episodes`` episodes or at least ``steps`` steps.
+            per_task: int | None = None, workers: int = 1, expert_factory: ExpertFactory | None = None,
+            compression: str = "lzf", progress: bool = True) -> CollectSummary:
+    """Collect into ``out`` until it holds ``episodes`` episodes, at least ``steps`` steps, or
+    (with ``config.cycle_tasks``) at least ``per_task`` successful demonstrations of every task.
 
     A file that exists is resumed (its config must match). ``workers`` > 1 runs episodes in
     that many spawned processes (``expert_factory`` must then be a module-level function);
-    ``workers`` = 1 runs them in this process. The result is the same either way.
+    ``workers`` = 1 runs them in this process. The result is the same either way: episodes
+    are written, and the target checked, in index order. A per-task run whose tasks are still
+    short after MAX_CYCLES_PER_DEMO times ``per_task`` cycles over the tasks stops with an
+    error that names them.
     """
-    if (episodes is None) == (steps is None):
-        raise ValueError("give exactly one of episodes or steps")
-    if (episodes is not None and episodes < 1) or (steps is not None and steps < 1):
-        raise ValueError(f"episodes / steps must be >= 1, got {episodes} / {steps}")
+    given = {k: v for k, v in (("episodes", episodes), ("steps", steps), ("per_task", per_task)) if v is not None}
+    if len(given) != 1:
+        raise ValueError(f"give exactly one of episodes, steps or per_task, got {sorted(given) or 'none'}")
+    (mode, target), = given.items()
+    if target < 1:
+        raise ValueError(f"{mode} must be >= 1, got {target}")
+    if mode == "per_task" and not config.cycle_tasks:
+        raise ValueError("a per_task target needs config.cycle_tasks=True (episodes that start with each task in turn)")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     _expert_config(config)  # a bad expert option fails here, not in a worker
     writer = DatasetWriter(out, file_config(config, expert_factory), depth=config.depth, novel=config.novel_view,
-                           compression=compression)
+                           images=config.images, clean=config.clean_actions, compression=compression)
     summary = CollectSummary(str(out), 0, 0, 0, 0, writer.n_episodes, writer.n_frames)
-    by_steps = steps is not None
-    target = steps if by_steps else episodes
+    pool = TASK_NAMES if config.tasks is None else config.tasks
+    counts = writer.task_counts()
+
+    def progress_now() -> int:
+        if mode == "per_task":
+            return sum(min(counts[t], target) for t in pool)
+        return writer.n_frames if mode == "steps" else writer.n_episodes
 
     def reached() -> bool:
-        return (writer.n_frames if by_steps else writer.n_episodes) >= target
+        if mode != "per_task":
+            return progress_now() >= target
+        short = sorted(t for t in pool if counts[t] < target)
+        if short and writer.n_episodes >= MAX_CYCLES_PER_DEMO * target * len(pool):
+            raise RuntimeError(f"{out}: after {writer.n_episodes} episodes these tasks still have fewer than "
+                               f"{target} successful demonstrations: "
+                               + ", ".join(f"{t} ({counts[t]})" for t in short))
+        return not short
 
     def write(data: EpisodeData) -> None:
+        before = progress_now()
         writer.append_episode(data.frames, data.annotations, data.scene, data.seed, data.start_state)
+        counts.update(a.task for a in data.annotations)
         summary.new_episodes += 1
         summary.new_steps += data.n_steps
         summary.attempts += len(data.attempts)
         summary.successes += sum(ok for _, ok in data.attempts)
-        bar.update(data.n_steps if by_steps else 1)
+        bar.update(progress_now() - before)
         bar.set_postfix_str(f"{writer.n_episodes} ep, {writer.n_frames} steps, "
                             f"success {100 * summary.success_rate:.1f}%")
 
-    bar = tqdm(total=target, initial=min(writer.n_frames if by_steps else writer.n_episodes, target),
-               unit="step" if by_steps else "ep", desc=f"collect {os.fspath(out)}", disable=not progress,
+    total = target * len(pool) if mode == "per_task" else target
+    bar = tqdm(total=total, initial=min(progress_now(), total), desc=f"collect {os.fspath(out)}",
+               unit={"steps": "step", "episodes": "ep", "per_task": "demo"}[mode], disable=not progress,
                dynamic_ncols=True)
     try:
         if workers == 1:
             while not reached():
                 write(collect_episode(config, writer.n_episodes, expert_factory))
         else:
-            _collect_parallel(config, workers, expert_factory, writer, reached, write, None if by_steps else episodes,
-                              steps)
+            _collect_parallel(config, workers, expert_factory, writer, reached, write, episodes, steps)
     finally:
         bar.close()
         summary.n_episodes, summary.n_frames = writer.n_episodes, writer.n_frames
@@ -319,7 +352,8 @@ def _collect_parallel(config: CollectConfig, workers: int, expert_factory: Exper
     """Run episodes in ``workers`` spawned processes, at most 2 per worker in flight, written in order.
 
     In step mode more episodes are started only while the ones in flight are not expected
-    (from the mean length so far) to reach the target; extra ones are discarded.
+    (from the mean length so far) to reach the target; episodes still in flight once the
+    target is reached (step and per-task modes) are discarded.
     """
     pending: deque[tuple[int, Future]] = deque()
     next_index = writer.n_episodes

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -66,8 +67,11 @@ FRAME_SPECS: dict[str, tuple[tuple[int, ...], np.dtype]] = {
     "scene_obs": ((SCENE_OBS_DIM,), np.dtype(np.float32)),
     "actions": ((7,), np.dtype(np.float32)),
     "rel_actions": ((7,), np.dtype(np.float32)),
+    "clean_actions": ((7,), np.dtype(np.float32)),
 }
-BASE_KEYS = ("rgb_static", "rgb_gripper", "robot_obs", "scene_obs", "actions", "rel_actions")
+IMAGE_KEYS = ("rgb_static", "rgb_gripper")
+STATE_KEYS = ("robot_obs", "scene_obs", "actions", "rel_actions")
+CLEAN_KEYS = ("clean_actions",)  # the expert's relative action before its DART noise, as a label
 DEPTH_KEYS = ("depth_static", "depth_gripper")
 NOVEL_KEYS = ("rgb_novel", "novel_theta")
 EPISODE_FIELDS = ("start", "stop", "scene", "seed")
@@ -108,9 +112,19 @@ class Annotation:
     episode: int = -1
 
 
-def frame_keys(depth: bool, novel: bool) -> tuple[str, ...]:
-    """Names of the per-frame datasets of a file with or without depth and novel views."""
-    return BASE_KEYS + (DEPTH_KEYS if depth else ()) + (NOVEL_KEYS if novel else ())
+def frame_keys(depth: bool, novel: bool, *, images: bool = True, clean: bool = False) -> tuple[str, ...]:
+    """Names of the per-frame datasets of a file with or without camera images (depth and novel
+    views need them) and the expert's clean actions."""
+    if (depth or novel) and not images:
+        raise ValueError("depth and novel views are recorded only with the camera images")
+    return ((IMAGE_KEYS if images else ()) + STATE_KEYS + (CLEAN_KEYS if clean else ())
+            + (DEPTH_KEYS if depth else ()) + (NOVEL_KEYS if novel else ()))
+
+
+def _file_keys(f: h5py.File) -> tuple[str, ...]:
+    """The frame keys a file's flags name (files without the images / clean flags have images, no clean actions)."""
+    return frame_keys(bool(f.attrs["depth"]), bool(f.attrs["novel"]), images=bool(f.attrs.get("images", True)),
+                      clean=bool(f.attrs.get("clean", False)))
 
 
 def canonical_config(config: Mapping[str, Any]) -> str:
@@ -140,7 +154,7 @@ def _committed(f: h5py.File, path: Path) -> tuple[int, int, int, tuple[str, ...]
         raise DatasetError(f"{path}: dataset version {version!r}; this code reads version {VERSION}")
     try:
         n_frames, n_eps, n_ann = (int(f.attrs[k]) for k in ("n_frames", "n_episodes", "n_annotations"))
-        keys = frame_keys(bool(f.attrs["depth"]), bool(f.attrs["novel"]))
+        keys = _file_keys(f)
         short = [k for k in keys if f[k].shape[0] < n_frames]
         short += [f"episodes/{k}" for k in EPISODE_FIELDS if f["episodes"][k].shape[0] < n_eps]
         short += [f"lang/{k}" for k in LANG_FIELDS if f["lang"][k].shape[0] < n_ann]
@@ -289,12 +303,12 @@ class DatasetWriter:
     """
 
     def __init__(self, path: str | os.PathLike, config: Mapping[str, Any], depth: bool = False,
-                 novel: bool = False, *, compression: str = "lzf") -> None:
+                 novel: bool = False, *, images: bool = True, clean: bool = False, compression: str = "lzf") -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f"unknown compression {compression!r}; valid: {', '.join(COMPRESSIONS)}")
         self.path = Path(path)
         self.config_json = canonical_config(config)
-        self.keys = frame_keys(depth, novel)
+        self.keys = frame_keys(depth, novel, images=images, clean=clean)
         if self.path.exists():
             self._file = self._reopen()
         else:
@@ -308,7 +322,8 @@ class DatasetWriter:
         with h5py.File(tmp, "w", fs_strategy="none") as f:
             f.attrs.update(format=FORMAT, version=VERSION, fps=FPS, n_frames=0, n_episodes=0, n_annotations=0,
                            config=self.config_json, versions=json.dumps(versions()), depth="depth_static" in self.keys,
-                           novel="rgb_novel" in self.keys, compression=compression)
+                           novel="rgb_novel" in self.keys, images="rgb_static" in self.keys,
+                           clean="clean_actions" in self.keys, compression=compression)
             comp = {} if compression == "none" else {"compression": compression}
             if compression == "gzip":
                 comp["compression_opts"] = GZIP_LEVEL
@@ -337,7 +352,7 @@ class DatasetWriter:
                                    "use the same options to resume, or another --out path")
             if keys != self.keys:
                 raise DatasetError(f"{self.path}: the file has frame keys {keys}, the writer was asked for "
-                                   f"{self.keys} (depth / novel-view flags differ)")
+                                   f"{self.keys} (image / clean-action / depth / novel-view flags differ)")
             self._truncate(f)
         except Exception:
             f.close()
@@ -391,6 +406,10 @@ class DatasetWriter:
         self.n_frames, self.n_episodes = n0 + n_steps, e + 1
         self.n_annotations += len(labels)
         return e
+
+    def task_counts(self) -> Counter[str]:
+        """Committed annotations per task."""
+        return Counter(t.decode() for t in self._file["lang/task"][:self.n_annotations])
 
     def _check_frames(self, frames: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         missing = [k for k in self.keys if k not in frames]

@@ -83,10 +83,15 @@ class Expert:
         yield from self._plan(self.motion)
 
     def act(self) -> np.ndarray:
-        """The next relative action (float32, shape (7,)); after :data:`MAX_ATTEMPTS` plans, holds still."""
+        """The next relative action (float32, shape (7,)); after :data:`MAX_ATTEMPTS` plans, holds still.
+
+        ``clean_action`` is then the same action without the DART action noise (the label a
+        learner imitates where the noisy one was executed)."""
         while not self.done:
             try:
-                return np.asarray(next(self._actions), np.float32)
+                action = np.asarray(next(self._actions), np.float32)
+                self.clean_action = np.asarray(self.motion.clean_action, np.float32)
+                return action
             except StopIteration:
                 if self.attempts >= MAX_ATTEMPTS:
                     self.done = True
@@ -95,6 +100,7 @@ class Expert:
                     self._actions = self._script()
         hold = np.zeros(7, np.float32)
         hold[6] = self.motion.gripper
+        self.clean_action = hold.copy()
         return hold
 
 

@@ -114,6 +114,7 @@ class Motion:
         self.config = config
         self.rng = rng
         self.gripper = OPEN if view.sim.gripper_action > 0 else CLOSE
+        self.clean_action = np.zeros(7)  # the last emitted action without its DART noise
         # where the blocks lay when the expert began: its task counts a push from there, also
         # when a later plan starts from where an earlier one left the block
         self.start_blocks = {b: view.block_pos(b) for b in BLOCKS}
@@ -134,6 +135,9 @@ class Motion:
         return float(np.clip(s, 0.15, 1.0))
 
     def _emit(self, action: np.ndarray) -> np.ndarray:
+        """The executed action: ``action`` plus the DART noise, clipped; ``clean_action`` keeps it without the noise."""
+        self.clean_action = action.copy()
+        self.clean_action[:6] = np.clip(action[:6], -1.0, 1.0)
         if self.config.action_noise:
             action = action.copy()
             action[:6] += self.rng.normal(0.0, self.config.action_noise, 6)
