@@ -70,9 +70,15 @@ class PolicyAgent:
             obs = self._nvs.observation(obs)
         missing = [k for k in self.keys if k not in obs]
         if missing:
-            raise ValueError(f"observation lacks {missing} (has {sorted(obs)}); use obs_mode 'rgb' or 'rgbd'")
-        return {k: torch.from_numpy(np.ascontiguousarray(resize_images(np.asarray(obs[k]), self.sizes[k])))[None]
-                .to(self.device) for k in self.keys}
+            raise ValueError(f"observation lacks {missing} (has {sorted(obs)})"
+                             + ("; use obs_mode 'rgb' or 'rgbd'" if set(missing) & set(self.sizes) else ""))
+
+        def tensor(key: str) -> torch.Tensor:  # images resized as in training, state vectors as float32
+            value = np.asarray(obs[key])
+            value = resize_images(value, self.sizes[key]) if key in self.sizes else value.astype(np.float32)
+            return torch.from_numpy(np.ascontiguousarray(value))[None].to(self.device)
+
+        return {k: tensor(k) for k in self.keys}
 
     def act(self, obs: dict[str, Any]) -> np.ndarray:
         """The (7,) float32 relative action in [-1, 1] for one observation."""

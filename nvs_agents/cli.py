@@ -12,8 +12,11 @@ Writes ``<out>/checkpoint.pt`` (the agent), ``loss.csv`` and ``loss.png``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
+import typing
+from typing import Any
 
 from nvs_agents.models import VARIANTS
 from nvs_agents.training.trainer import PRESETS
@@ -46,6 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
     p.add_argument("--scenes", type=_scenes, default=None,
                    help="train only on episodes of these scenes, e.g. D (D->D) or A,B,C (ABC->D); default: all")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", dest="fields",
+                   help="set a top-level field of a fresh model's config, e.g. --set chunk=1 "
+                        "--set previous_action=false (repeatable)")
     p.add_argument("--vae-from", default=None, metavar="CHECKPOINT",
                    help="NVSPolicy variants: start from this run's trained VAE instead of training one")
     return p
@@ -56,6 +62,31 @@ def _scenes(text: str) -> list[str]:
     if not scenes:
         raise argparse.ArgumentTypeError("give at least one scene, e.g. D or A,B,C")
     return scenes
+
+
+def config_fields(model: str, items: list[str]) -> dict[str, Any]:
+    """``FIELD=VALUE`` strings -> config overrides of ``model``, each value parsed as its field's type."""
+    cls = VARIANTS[model][0].config_class
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    hints = typing.get_type_hints(cls)
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or name not in fields:
+            raise ValueError(f"--set needs FIELD=VALUE with FIELD one of {', '.join(fields)}; got {item!r}")
+        kind = hints[name]
+        if kind is bool:
+            if text.lower() not in ("true", "false", "1", "0"):
+                raise ValueError(f"--set {name}: {text!r} is not true or false")
+            out[name] = text.lower() in ("true", "1")
+        elif kind in (int, float, str):
+            try:
+                out[name] = kind(text)
+            except ValueError:
+                raise ValueError(f"--set {name}: {text!r} is not {kind.__name__}") from None
+        else:
+            raise ValueError(f"--set {name}: fields of type {kind} cannot be set from the command line")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -72,6 +103,11 @@ def main(argv: list[str] | None = None) -> int:
             print("nvs-train: --novel-angle applies to the nvspolicy models only", file=sys.stderr)
             return 2
         model_overrides["novel_angle"] = args.novel_angle
+    try:
+        model_overrides.update(config_fields(args.model, args.fields))
+    except ValueError as exc:
+        print(f"nvs-train: {exc}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     try:
         ckpt = train(args.data, args.model, args.preset, args.seed, args.out, args.resume, device=args.device,

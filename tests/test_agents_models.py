@@ -14,8 +14,21 @@ from nvs_agents.models.vae import CycleVAE, VAEConfig, forward_loss, reverse_los
 torch.set_num_threads(1)
 
 
+def _state_batch(model, b: int, g: torch.Generator) -> dict:
+    """A StateDataset-shaped batch: one step's inputs and its chunk of labels."""
+    k = model.config.chunk
+    mask = torch.ones(b, k, dtype=torch.bool)
+    mask[0, -3:] = False
+    return {"robot_obs": torch.randn(b, 15, generator=g), "scene_obs": torch.randn(b, 24, generator=g),
+            "prev_action": torch.rand(b, 7, generator=g) * 2 - 1, "lag": torch.randn(b, 6, generator=g),
+            "t": torch.randint(0, 360, (b,), generator=g), "lang": torch.randn(b, 384, generator=g),
+            "actions": torch.rand(b, k, 7, generator=g) * 2 - 1, "mask": mask}
+
+
 def _batch(model, b=2, length=None, seed=0):
     g = torch.Generator().manual_seed(seed)
+    if model.uses_state:
+        return _state_batch(model, b, g)
     length = length or model.context
     batch = {k: torch.randint(0, 256, (b, length, 84, 84, 3), dtype=torch.uint8, generator=g)
              for k in model.frame_keys()}
@@ -40,7 +53,9 @@ def test_every_variant_trains_and_acts(variant):
     trained = [p for p in model.parameters() if p.requires_grad]
     assert all(p.grad is not None for p in trained if p.grad is not None) and any(p.grad is not None for p in trained)
     model.eval()
-    frame = {k: torch.randint(0, 256, (1, 84, 84, 3), dtype=torch.uint8) for k in model.inference_keys()}
+    sizes = {"robot_obs": 15, "scene_obs": 24}  # the state vectors a state model reads, else images
+    frame = {k: torch.randn(1, sizes[k]) if k in sizes else torch.randint(0, 256, (1, 84, 84, 3), dtype=torch.uint8)
+             for k in model.inference_keys()}
     with torch.no_grad():
         feats = [model.step_features(frame) for _ in range(3)]
         action = model.act(torch.cat(feats)[None], torch.randn(1, 384), {})

@@ -14,9 +14,10 @@ from nvs_agents.models.base import PolicyModel
 from nvs_agents.models.gcbc import GCBC, GCBCConfig
 from nvs_agents.models.hulc import HULC, HULCConfig
 from nvs_agents.models.nvspolicy import NVSPolicy, NVSPolicyConfig
+from nvs_agents.models.state import StatePolicy, StatePolicyConfig
 from nvs_agents.models.vae import CycleVAE, VAEConfig
 
-MODELS: dict[str, type[PolicyModel]] = {m.name: m for m in (NVSPolicy, GCBC, HULC)}
+MODELS: dict[str, type[PolicyModel]] = {m.name: m for m in (NVSPolicy, GCBC, HULC, StatePolicy)}
 
 VARIANTS: dict[str, tuple[type[PolicyModel], dict[str, Any]]] = {
     "nvspolicy": (NVSPolicy, {}),
@@ -25,6 +26,7 @@ VARIANTS: dict[str, tuple[type[PolicyModel], dict[str, Any]]] = {
     "nvspolicy_no_pd": (NVSPolicy, {"novel_source": "synthesis"}),
     "gcbc": (GCBC, {}),
     "hulc": (HULC, {}),
+    "state": (StatePolicy, {}),
 }
 
 
@@ -57,5 +59,6 @@ def config_from_dict(cls: type, data: dict[str, Any]) -> Any:
 
 __all__ = [
     "GCBC", "GCBCConfig", "HULC", "HULCConfig", "MODELS", "VARIANTS", "CycleVAE", "NVSPolicy",
-    "NVSPolicyConfig", "PolicyModel", "VAEConfig", "config_from_dict", "make_model",
+    "NVSPolicyConfig", "PolicyModel", "StatePolicy", "StatePolicyConfig", "VAEConfig", "config_from_dict",
+    "make_model",
 ]

@@ -27,6 +27,7 @@ class PolicyModel(nn.Module):
     version: ClassVar[int]
     config_class: ClassVar[type]
     uses_latents: bool = False
+    uses_state: bool = False  # trains on state samples (StateDataset), not image windows
 
     def __init__(self, config: Any) -> None:
         super().__init__()

@@ -82,3 +82,17 @@ def build_model(payload: dict[str, Any]) -> PolicyModel:
     model = cls(config_from_dict(cls.config_class, payload["config"]))
     model.load_state_dict(payload["state_dict"])
     return model
+
+
+def slim_checkpoint(src: str | Path, dst: str | Path) -> Path:
+    """Copy checkpoint ``src`` to ``dst`` for shipping: model, stats, metadata and versions, and of
+    the train state only the step counts and loss history (no optimizer or random streams, so it
+    loads as an agent but does not resume)."""
+    payload = load_checkpoint(src)
+    train = payload["train"]
+    payload["train"] = {"steps": train.get("steps", {}), "history": train.get("history", []),
+                        "seed": train.get("seed"), "preset": train.get("preset"), "done": train.get("done", False)}
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(payload, dst)
+    return dst

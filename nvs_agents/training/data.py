@@ -119,16 +119,7 @@ class WindowDataset:
             sl = slice(int(ep.start), int(ep.stop))
             skill[sl] = label_episode(actions[sl], robot_obs[sl, 3:6], skills)
             scene_of[sl] = _text(ep.scene)
-        anns = [a for a in store.annotations if int(a.stop) > int(a.start)]
-        if not anns:
-            raise ValueError("the dataset has no language annotations to train on")
-        if scenes is not None:
-            present = sorted({_text(ep.scene) for ep in store.episodes})
-            unknown = sorted(set(scenes) - set(present))
-            if unknown:
-                raise ValueError(f"scenes {unknown} are not in the dataset; it has {present}")
-            anns = [a for a in anns if scene_of[int(a.start)] in set(scenes)]
-        self.scenes = tuple(sorted({scene_of[int(a.start)] for a in anns}))
+        anns, self.scenes = select_annotations(store, scenes)
         runs = _merge_ranges([(int(a.start), int(a.stop)) for a in anns])
         self.index = np.concatenate([np.arange(a, b) for a, b in runs])
         self.actions, self.robot_obs = actions[self.index], robot_obs[self.index]
@@ -186,6 +177,26 @@ class WindowDataset:
         batch.update(actions=self.actions[idx], skill=self.skill[idx], keyframe=self.keyframe[idx], mask=mask,
                      lang=self.lang[which])
         return batch
+
+
+def select_annotations(store: Store, scenes: Sequence[str] | None = None) -> tuple[list[Any], tuple[str, ...]]:
+    """The non-empty annotations of episodes in ``scenes`` (all by default) and the scenes they
+    come from; ValueError for a scene the dataset lacks or no annotation left."""
+    starts = np.array([int(ep.start) for ep in store.episodes])
+    ep_scenes = [_text(ep.scene) for ep in store.episodes]
+
+    def scene_of(a: Any) -> str:
+        return ep_scenes[int(np.searchsorted(starts, int(a.start), side="right")) - 1]
+
+    anns = [a for a in store.annotations if int(a.stop) > int(a.start)]
+    if scenes is not None:
+        unknown = sorted(set(scenes) - set(ep_scenes))
+        if unknown:
+            raise ValueError(f"scenes {unknown} are not in the dataset; it has {sorted(set(ep_scenes))}")
+        anns = [a for a in anns if scene_of(a) in set(scenes)]
+    if not anns:
+        raise ValueError("the dataset has no language annotations to train on")
+    return anns, tuple(sorted({scene_of(a) for a in anns}))
 
 
 def _text(value: Any) -> str:

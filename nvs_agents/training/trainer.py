@@ -31,6 +31,7 @@ from nvs_agents.models import VARIANTS, PolicyModel, make_model
 from nvs_agents.training.checkpoint import build_model, load_checkpoint, save_checkpoint
 from nvs_agents.training.data import Stats, Store, WindowDataset, open_store, to_torch
 from nvs_agents.training.pairs import collect_view_pairs, distorted_batch
+from nvs_agents.training.state_data import StateDataset
 
 CHECKPOINT = "checkpoint.pt"
 
@@ -43,6 +44,7 @@ class Preset:
     steps: int  # policy stage
     batch_size: int  # windows per batch for models on cached VAE latents
     image_batch_size: int  # windows per batch for models that encode images end to end (costlier per window)
+    state_batch_size: int  # samples per batch for the state policy (one step each, cheap)
     vae_steps: int
     vae_batch: int
     n_pairs: int
@@ -54,22 +56,22 @@ class Preset:
     ckpt_every: int = 1000
 
     def __post_init__(self) -> None:
-        sizes = (self.steps, self.batch_size, self.image_batch_size, self.vae_batch, self.log_every, self.ckpt_every)
+        sizes = (self.steps, self.batch_size, self.image_batch_size, self.state_batch_size, self.vae_batch,
+                 self.log_every, self.ckpt_every)
         if min(sizes) < 1 or self.vae_steps < 0:
             raise ValueError(f"invalid preset {self}")
 
 
 PRESETS: dict[str, Preset] = {
     # about a minute on one CPU core: checks the whole pipeline, learns little
-    "smoke": Preset("smoke", steps=40, batch_size=4, image_batch_size=2, vae_steps=20, vae_batch=8, n_pairs=32,
-                    lr=1e-3, vae_lr=1e-3, log_every=2, ckpt_every=20),
+    "smoke": Preset("smoke", steps=40, batch_size=4, image_batch_size=2, state_batch_size=16, vae_steps=20,
+                    vae_batch=8, n_pairs=32, lr=1e-3, vae_lr=1e-3, log_every=2, ckpt_every=20),
     # at most about two hours on 2 CPU cores per model (measured in the report)
-    "cpu": Preset("cpu", steps=6000, batch_size=32, image_batch_size=8, vae_steps=1500, vae_batch=16, n_pairs=3000,
-                  lr=3e-4,
-                  vae_lr=3e-4, log_every=50, ckpt_every=500),
+    "cpu": Preset("cpu", steps=6000, batch_size=32, image_batch_size=8, state_batch_size=256, vae_steps=1500,
+                  vae_batch=16, n_pairs=3000, lr=3e-4, vae_lr=3e-4, log_every=50, ckpt_every=500),
     # the paper's scale, for a GPU
-    "full": Preset("full", steps=200_000, batch_size=64, image_batch_size=32, vae_steps=50_000, vae_batch=64,
-                   n_pairs=40_000, lr=1e-4, log_every=200, ckpt_every=5000),
+    "full": Preset("full", steps=200_000, batch_size=64, image_batch_size=32, state_batch_size=1024,
+                   vae_steps=50_000, vae_batch=64, n_pairs=40_000, lr=1e-4, log_every=200, ckpt_every=5000),
 }
 
 
@@ -127,6 +129,9 @@ class _Run:
         self.gen = torch.Generator(device=device).manual_seed(seed)
         self.state: dict[str, Any] = {"steps": {}, "history": [], "optimizer": None, "seed": seed}
         if train_state:
+            if "rng" not in train_state:
+                raise ValueError(f"{out / CHECKPOINT} was slimmed for shipping (no optimizer or random state) and "
+                                 "cannot resume; start a new run")
             self.state = train_state
             self.rng.bit_generator.state = train_state["rng"]["numpy"]
             torch.set_rng_state(train_state["rng"]["torch"])
@@ -280,12 +285,23 @@ def train(data: str | Path | Store, variant: str, preset: str = "smoke", seed: i
 
         language = shared_encoder()
     stats = Stats.from_dict(payload["stats"]) if payload else None
-    data_set = WindowDataset(store, model.frame_keys(), model.image_sizes(), model.context, language.encode, stats,
-                             progress=progress, scenes=scenes)
+    if model.uses_state:
+        c = model.config
+        data_set: WindowDataset | StateDataset = StateDataset(store, language.encode, c.chunk, c.label,
+                                                              c.resample_phrasing, scenes)
+        stats = stats or Stats.compute(data_set.actions, data_set.robot_obs)
+        if payload is None:
+            raw = to_torch(data_set.all_inputs(), dev)
+            model.set_normalisation(model.inputs(raw["robot_obs"], raw["scene_obs"], raw["prev_action"], raw["lag"],
+                                                 raw["t"]))
+    else:
+        data_set = WindowDataset(store, model.frame_keys(), model.image_sizes(), model.context, language.encode,
+                                 stats, progress=progress, scenes=scenes)
     metadata = {"data": str(data) if isinstance(data, (str, Path)) else repr(data), "n_frames": data_set.n_frames,
                 "n_annotations": len(data_set.bounds), "scenes": list(data_set.scenes),
                 "data_versions": getattr(store, "versions", None)}
-    run = _Run(model, variant, p, seed, out, data_set.stats, dev, metadata, payload["train"] if payload else None,
+    run = _Run(model, variant, p, seed, out, stats or data_set.stats, dev, metadata,
+               payload["train"] if payload else None,
                progress)
     if vae_from is not None and payload is None:
         run.state["steps"]["vae"] = vae_state["steps"]
@@ -309,7 +325,7 @@ def train(data: str | Path | Store, variant: str, preset: str = "smoke", seed: i
             del pairs
         _encode_frames(model, data_set, dev, progress)
 
-    batch = p.batch_size if model.uses_latents else p.image_batch_size
+    batch = p.state_batch_size if model.uses_state else p.batch_size if model.uses_latents else p.image_batch_size
 
     def policy_step() -> dict[str, torch.Tensor]:
         return model.loss(to_torch(data_set.sample(run.rng, batch), dev), run.gen)

@@ -8,13 +8,16 @@ agent gives the same results whatever the number of workers.
 
 Agent specs (strings, resolved inside each worker by :class:`AgentSource`):
 ``"expert"`` (the scripted expert, :class:`nvs_envs.experts.ExpertAgent`), ``"random"``,
-``"package.module:factory"`` (``factory(env, seed) -> Agent``), or a checkpoint path (loaded by
-``nvs_agents.agent.load_agent(path, env)``, which needs the ``agents`` extra: torch).
+``"package.module:factory"`` (``factory(env, seed) -> Agent``), a checkpoint path (loaded by
+``nvs_agents.agent.load_agent(path, env)``, which needs the ``agents`` extra: torch), or
+``"pretrained:NAME"``, a checkpoint that an installed package ships and names under the
+entry-point group ``nvs_desk.pretrained`` (``nvs-desk[agents]`` ships ``state``).
 """
 
 from __future__ import annotations
 
 import importlib
+import importlib.metadata
 import importlib.util
 import re
 from collections.abc import Callable, Mapping
@@ -26,6 +29,24 @@ import numpy as np
 
 BUILTIN_AGENTS = ("expert", "random")
 _FACTORY = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
+PRETRAINED = "pretrained:"
+PRETRAINED_GROUP = "nvs_desk.pretrained"  # entry points: name -> the path of a shipped checkpoint
+STATE_AGENTS = (*BUILTIN_AGENTS, PRETRAINED + "state")  # agents that read no images (nvs-eval runs them on state)
+
+
+def pretrained_path(spec: str) -> Path:
+    """The file of a ``pretrained:NAME`` spec (ValueError for an unknown name, FileNotFoundError
+    where the named file is missing from the installation)."""
+    name = spec[len(PRETRAINED):]
+    found = {ep.name: ep for ep in importlib.metadata.entry_points(group=PRETRAINED_GROUP)}
+    if name not in found:
+        raise ValueError(f"unknown pretrained agent {name!r}; installed: {', '.join(sorted(found)) or 'none'}"
+                         + ("" if found else f" ({_INSTALL_AGENTS})"))
+    path = Path(str(found[name].load()))
+    if not path.is_file():
+        raise FileNotFoundError(f"the pretrained checkpoint {name!r} is missing from the installation ({path}); "
+                                "reinstall nvs-desk")
+    return path
 
 
 @runtime_checkable
@@ -99,6 +120,10 @@ def check_agent_spec(spec: str) -> str:
     """Validate an agent spec without loading it (in the main process, before workers start)."""
     if not isinstance(spec, str) or not spec:
         raise ValueError(f"agent spec must be a non-empty string, got {spec!r}")
+    if spec.startswith(PRETRAINED):
+        pretrained_path(spec)
+        _check_agents_installed()
+        return spec
     if spec in BUILTIN_AGENTS or _FACTORY.match(spec):
         return spec
     if Path(spec).exists():
@@ -107,7 +132,7 @@ def check_agent_spec(spec: str) -> str:
     if any(c in spec for c in "/\\") or Path(spec).suffix:
         raise FileNotFoundError(f"agent checkpoint {spec!r} does not exist")
     raise ValueError(f"unknown agent {spec!r}; valid: {', '.join(BUILTIN_AGENTS)}, a checkpoint path, "
-                     "or 'package.module:factory'")
+                     "'pretrained:NAME' or 'package.module:factory'")
 
 
 _INSTALL_AGENTS = "install them with: pip install 'nvs-desk[agents]'"
@@ -154,6 +179,8 @@ class AgentSource:
         self._factory: Callable[[gym.Env, int], Agent] | None = None
         if spec == "expert":
             self._expert_cls()  # import now, so a missing expert fails at start, not per chain
+        elif spec.startswith(PRETRAINED):
+            self._loaded = _load_agent_fn()(str(pretrained_path(spec)), env)
         elif _FACTORY.match(spec):
             self._factory = _import_factory(spec)
         elif spec != "random":

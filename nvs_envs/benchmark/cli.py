@@ -3,6 +3,7 @@
     nvs-eval --agent expert --num-chains 100 --workers 2 --out outputs/expert_D
     nvs-eval --agent outputs/nvspolicy/ckpt.pt --scene D --nvs --out outputs/nvs_D_s0 --seed 0
     nvs-eval --agent expert --out outputs/expert_D --resume        # finish a killed run
+    nvs-eval --agent runs/state_D/checkpoint.pt --protocol tasks --starts 20 --obs-mode state   # per task
     nvs-compare "NVSPolicy=outputs/nvs_D_s*/results.json" "HULC=outputs/hulc_D_s*/results.json"
 """
 
@@ -17,10 +18,11 @@ from pathlib import Path
 from typing import Any
 
 from nvs_envs import EP_LEN
-from nvs_envs.benchmark.agents import BUILTIN_AGENTS
+from nvs_envs.benchmark.agents import BUILTIN_AGENTS, STATE_AGENTS
 from nvs_envs.benchmark.results import compare_table, format_table
 from nvs_envs.benchmark.runner import NVS_WRAPPER, PHRASINGS, EvalConfig, evaluate
 from nvs_envs.benchmark.sequences import NUM_CHAINS
+from nvs_envs.benchmark.tasks_eval import TaskEvalConfig, evaluate_tasks, format_tasks_table
 from nvs_envs.envs.desk_env import OBS_MODES
 from nvs_envs.provenance import differing
 from nvs_envs.scene.variants import SCENES
@@ -43,8 +45,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the block yaws, phrasings and a stochastic agent (default: 0)")
     p.add_argument("--nvs", action="store_true", help="wrap the env with the novel-view observation wrapper")
     p.add_argument("--obs-mode", default=None, choices=OBS_MODES,
-                   help="observation mode (default: state for the built-in agents, which read no images, else rgb)")
+                   help=f"observation mode (default: state for {', '.join(STATE_AGENTS)}, which read no images, "
+                        "else rgb)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--protocol", default="chains", choices=("chains", "tasks"),
+                   help="chains: CALVIN's 5-task chains; tasks: each task from --starts sampled starts, a per-task "
+                        "table (default: chains)")
+    p.add_argument("--starts", type=int, default=20, help="tasks protocol: sampled starts per task (default: 20)")
     return p
 
 
@@ -56,7 +63,9 @@ def _default_out(agent: str, scene: str) -> Path:
 def main(argv: Sequence[str] | None = None) -> int:
     """``nvs-eval``: run or resume an evaluation, print the table, write results.json and results.png."""
     args = _parser().parse_args(argv)
-    obs_mode = args.obs_mode or ("state" if args.agent in BUILTIN_AGENTS and not args.nvs else "rgb")
+    obs_mode = args.obs_mode or ("state" if args.agent in STATE_AGENTS and not args.nvs else "rgb")
+    if args.protocol == "tasks":
+        return _tasks_main(args, obs_mode)
     try:
         config = EvalConfig(agent=args.agent, num_chains=args.num_chains, scene=args.scene, ep_len=args.ep_len,
                             phrasing=args.phrasing, obs_mode=obs_mode, seed=args.seed,
@@ -73,6 +82,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"\n{timing['chains_run']} chains in {timing['wall_s']:.1f} s with {timing['workers']} worker(s): "
               f"{timing['chains_per_minute']:.1f} chains/min")
     print(f"results: {out / 'results.json'}, {out / 'results.png'}, {out / 'chains.jsonl'}")
+    return 0
+
+
+def _tasks_main(args: argparse.Namespace, obs_mode: str) -> int:
+    """``nvs-eval --protocol tasks``: the per-task table, tasks.json and tasks.png."""
+    try:
+        config = TaskEvalConfig(agent=args.agent, starts=args.starts, scene=args.scene, ep_len=args.ep_len,
+                                phrasing=args.phrasing, obs_mode=obs_mode, seed=args.seed,
+                                wrappers=(NVS_WRAPPER,) if args.nvs else ())
+        out = Path(args.out) if args.out else Path(f"{_default_out(args.agent, args.scene)}_tasks")
+        results = evaluate_tasks(config, out, workers=args.workers, resume=args.resume,
+                                 progress=not args.no_progress)
+    except (ValueError, FileNotFoundError, FileExistsError, ImportError) as exc:
+        print(f"nvs-eval: error: {exc}", file=sys.stderr)
+        return 2
+    print(format_tasks_table(results, title=f"{args.agent} on scene {args.scene}, {args.starts} starts per task "
+                                            f"({args.phrasing} phrasing, seed {args.seed})"))
+    print(f"results: {out / 'tasks.json'}, {out / 'tasks.png'}, {out / 'episodes.jsonl'}")
     return 0
 
 

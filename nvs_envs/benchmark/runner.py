@@ -83,6 +83,23 @@ class WrapperSpec:
 NVS_WRAPPER = WrapperSpec("nvs_envs.nvs:NovelViewObservation")
 
 
+def check_run_fields(config: Any) -> None:
+    """Validate and normalise the fields every evaluation config has (scene, phrasing, obs_mode,
+    ep_len, seed, wrappers) on a frozen dataclass."""
+    if str(config.scene).upper() not in SCENES:
+        raise ValueError(f"unknown scene {config.scene!r}; valid scenes: {', '.join(SCENES)}")
+    object.__setattr__(config, "scene", str(config.scene).upper())
+    if config.phrasing not in PHRASINGS:
+        raise ValueError(f"unknown phrasing {config.phrasing!r}; valid: {', '.join(PHRASINGS)}")
+    if config.obs_mode not in OBS_MODES:
+        raise ValueError(f"unknown obs_mode {config.obs_mode!r}; valid: {', '.join(OBS_MODES)}")
+    if int(config.ep_len) < 1:
+        raise ValueError(f"ep_len must be a positive number of steps, got {config.ep_len}")
+    if int(config.seed) < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {config.seed}")
+    object.__setattr__(config, "wrappers", tuple(WrapperSpec.parse(w) for w in config.wrappers))
+
+
 @dataclass(frozen=True)
 class EvalConfig:
     """What determines an evaluation's results (workers, videos and the folder do not)."""
@@ -97,20 +114,9 @@ class EvalConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if str(self.scene).upper() not in SCENES:
-            raise ValueError(f"unknown scene {self.scene!r}; valid scenes: {', '.join(SCENES)}")
-        object.__setattr__(self, "scene", str(self.scene).upper())
-        if self.phrasing not in PHRASINGS:
-            raise ValueError(f"unknown phrasing {self.phrasing!r}; valid: {', '.join(PHRASINGS)}")
-        if self.obs_mode not in OBS_MODES:
-            raise ValueError(f"unknown obs_mode {self.obs_mode!r}; valid: {', '.join(OBS_MODES)}")
+        check_run_fields(self)
         if not 1 <= int(self.num_chains) <= NUM_CHAINS:
             raise ValueError(f"num_chains must be in 1..{NUM_CHAINS}, got {self.num_chains}")
-        if int(self.ep_len) < 1:
-            raise ValueError(f"ep_len must be a positive number of steps, got {self.ep_len}")
-        if int(self.seed) < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed}")
-        object.__setattr__(self, "wrappers", tuple(WrapperSpec.parse(w) for w in self.wrappers))
 
     def to_json(self) -> dict[str, Any]:
         """The identity of the results: this config, the protocol constants, the chains' digest and the physics."""
@@ -341,8 +347,35 @@ def _run_parallel(config: EvalConfig, todo: list[Chain], workers: int, video_dir
 
 
 # ----------------------------------------------------------------- result files
-def load_records(path: str | Path) -> dict[int, dict[str, Any]]:
-    """Finished chains in a chains.jsonl, by index; a line cut short by a kill (the last) is ignored."""
+def repair_tail(path: Path) -> None:
+    """Cut an unterminated last line (a kill mid-write) so that appends start on a fresh line."""
+    if not path.exists():
+        return
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        with open(path, "r+b") as f:
+            f.truncate(data.rfind(b"\n") + 1)
+
+
+def check_stored_config(path: Path, config_json: Mapping[str, Any]) -> None:
+    """ValueError naming each field where the config stored at ``path`` differs from ``config_json``."""
+    stored = json.loads(path.read_text())
+    if stored != dict(config_json):
+        diff = sorted(k for k in set(stored) | set(config_json) if stored.get(k) != config_json.get(k))
+        details = "; ".join(f"{k}: stored {stored.get(k)!r}, now {config_json.get(k)!r}" for k in diff)
+        raise ValueError(f"{path.parent} holds results of another configuration ({details}); "
+                         "use another output folder or the same options")
+
+
+def result_versions(agent: str) -> dict[str, Any]:
+    """The versions a run of ``agent`` records: torch too for a checkpoint or a user's factory."""
+    return versions(*(("torch",) if agent not in BUILTIN_AGENTS else ()))
+
+
+def load_records(path: str | Path, key: Callable[[dict[str, Any]], Any] = lambda r: int(r["chain"])
+                 ) -> dict[Any, dict[str, Any]]:
+    """Finished records in a JSONL file by ``key`` (default: chains by index); a line cut short by
+    a kill (the last) is ignored, any other unreadable line is an error."""
     path = Path(path)
     if not path.exists():
         return {}
@@ -358,7 +391,7 @@ def load_records(path: str | Path) -> dict[int, dict[str, Any]]:
             if n == len(lines):  # the unterminated last line of a killed run
                 break
             raise ValueError(f"{path}:{n} is not a chain record: {exc}") from exc
-        records.setdefault(int(rec["chain"]), rec)
+        records.setdefault(key(rec), rec)
     return records
 
 
@@ -375,28 +408,14 @@ class ResultStore:
             if not self.config_path.exists():
                 raise ValueError(f"{self.out} has chains.jsonl but no config.json: cannot check it is this "
                                  "configuration; use another output folder")
-            stored = json.loads(self.config_path.read_text())
-            if stored != dict(config_json):
-                diff = sorted(k for k in set(stored) | set(config_json) if stored.get(k) != config_json.get(k))
-                details = "; ".join(f"{k}: stored {stored.get(k)!r}, now {config_json.get(k)!r}" for k in diff)
-                raise ValueError(f"{self.out} holds results of another configuration ({details}); "
-                                 "use another output folder or the same options")
+            check_stored_config(self.config_path, config_json)
         self.out.mkdir(parents=True, exist_ok=True)
         self.records = load_records(self.chains_path)
-        self._repair_tail()
+        repair_tail(self.chains_path)
         tmp = self.config_path.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(dict(config_json), indent=2) + "\n")
         tmp.replace(self.config_path)
         self._file = open(self.chains_path, "a")
-
-    def _repair_tail(self) -> None:
-        """Cut an unterminated last line (a kill mid-write) so that appends start on a fresh line."""
-        if not self.chains_path.exists():
-            return
-        data = self.chains_path.read_bytes()
-        if data and not data.endswith(b"\n"):
-            with open(self.chains_path, "r+b") as f:
-                f.truncate(data.rfind(b"\n") + 1)
 
     def add(self, record: Mapping[str, Any]) -> None:
         if int(record["chain"]) in self.records:
@@ -474,8 +493,7 @@ def evaluate(config: EvalConfig, out: str | Path | None = None, *, workers: int 
         bar.close()
         store.close()
     wall = time.perf_counter() - start
-    learned = config.agent not in BUILTIN_AGENTS  # a checkpoint or a user's factory: torch may decide its actions
-    results = {"config": config_json, "versions": versions(*(("torch",) if learned else ())),
+    results = {"config": config_json, "versions": result_versions(config.agent),
                **summarize(store.records.values()),
                "timing": {"workers": int(workers), "chains_run": len(todo), "wall_s": round(wall, 3),
                           "chains_per_minute": round(60 * len(todo) / wall, 2) if todo and wall > 0 else None}}

@@ -1,0 +1,210 @@
+"""StatePolicy: language-conditioned behaviour cloning from privileged state, no cameras.
+
+The learnability ceiling of the desk's demonstrations and a baseline for users without
+cameras. Per step it reads robot_obs and scene_obs (every Euler angle as its sine and
+cosine, so that a yaw near +-pi is one region, not two), optionally the previous action, how
+far the hand trails the actions sent since the instruction (see :func:`command_lag`) and the
+time since the instruction, and the instruction's embedding; an MLP predicts the next
+``chunk`` actions (by default with the image models' logistic-mixture head, whose mode
+commits to one of the expert's behaviours where an L1 regression averages "wait" and "move
+fast" into a creep), and acting averages the predictions that earlier steps made for the
+current one (ACT's temporal ensembling).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from nvs_agents.models.base import PolicyModel
+from nvs_agents.models.heads import ARM_DIMS, ActionHead, MixtureConfig, masked_mean
+from nvs_envs import EP_LEN
+from nvs_envs.control import ControlConfig
+from nvs_envs.rotations import wrap_angle
+from nvs_envs.state import ROBOT_OBS_DIM, SCENE_OBS_DIM, TCP_EULER
+
+BLOCK_EULERS = tuple(slice(9 + 6 * i, 12 + 6 * i) for i in range(3))  # scene_obs: each block's Euler xyz
+
+
+def state_features(robot_obs: np.ndarray | torch.Tensor, scene_obs: np.ndarray | torch.Tensor) -> torch.Tensor:
+    """(..., 15) robot_obs and (..., 24) scene_obs -> (..., 51) features, angles as (sin, cos)."""
+    robot = torch.as_tensor(robot_obs, dtype=torch.float32)
+    scene = torch.as_tensor(scene_obs, dtype=torch.float32)
+    angle_slices = [robot[..., TCP_EULER], *(scene[..., s] for s in BLOCK_EULERS)]
+    angles = torch.cat(angle_slices, dim=-1)
+    keep_robot = torch.cat([robot[..., :TCP_EULER.start], robot[..., TCP_EULER.stop:]], dim=-1)
+    keep_scene = scene[..., :BLOCK_EULERS[0].start - 3]  # the joints and lights before the block poses
+    positions = torch.cat([scene[..., s.start - 3:s.start] for s in BLOCK_EULERS], dim=-1)
+    return torch.cat([keep_robot, keep_scene, positions, torch.sin(angles), torch.cos(angles)], dim=-1)
+
+
+STATE_FEATURES = ROBOT_OBS_DIM + SCENE_OBS_DIM + 12  # 12 angles gain a second (sin, cos) entry
+HEADS = ("l1", "mixture")
+MIXTURE_WIDTH = 128  # features per chunk step fed to the mixture head
+_STEPS = np.array([ControlConfig.pos_step] * 3 + [ControlConfig.rot_step] * 3, np.float32)
+
+
+def command_lag(commanded: np.ndarray, pose: np.ndarray, start_pose: np.ndarray) -> np.ndarray:
+    """How far the hand trails what was commanded since the instruction, in action units (..., 6).
+
+    ``commanded`` sums the relative actions sent since the instruction; ``pose`` and
+    ``start_pose`` are the TCP position + Euler angles now and when it came. The env adds each
+    action to a persistent target pose that the hand reaches steps later, so this lag (the
+    target's lead, up to its lead at the start) is state that robot_obs does not show."""
+    moved = np.asarray(pose, np.float32) - np.asarray(start_pose, np.float32)
+    moved[..., 3:] = wrap_angle(moved[..., 3:])
+    return (np.asarray(commanded, np.float32) - moved / _STEPS).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class StatePolicyConfig:
+    """Inputs, MLP and action chunk of StatePolicy."""
+
+    lang_dim: int = 384
+    hidden: int = 512
+    layers: int = 3
+    dropout: float = 0.1
+    chunk: int = 10  # future actions predicted per step
+    label: str = "clean"  # train on the expert's clean actions ("clean", DART) or the executed ones
+    resample_phrasing: bool = True  # each sample's instruction drawn from all its task's training paraphrases
+    ensemble_decay: float = 0.1  # temporal ensembling weight exp(-decay * age) of older chunks' predictions
+    previous_action: bool = True  # read the action sent at the previous step (zeros at an instruction's first)
+    command_lag: bool = True  # read how far the hand trails the actions sent since the instruction
+    time_input: bool = True  # read the steps since the instruction (as a fraction of EP_LEN)
+    gripper_weight: float = 0.1  # of the gripper's logistic loss against the arm's L1 (the l1 head)
+    head: str = "mixture"  # "mixture": the logistic-mixture head of the image models (its mode); "l1": L1 regression
+
+    @property
+    def window(self) -> int:  # the trainer's window: one step and its chunk of targets
+        return self.chunk
+
+
+class StatePolicy(PolicyModel):
+    """Language-conditioned BC on state (see the module docstring)."""
+
+    name: ClassVar[str] = "state"
+    version: ClassVar[int] = 1
+    config_class: ClassVar[type] = StatePolicyConfig
+    uses_state = True
+
+    def __init__(self, config: StatePolicyConfig = StatePolicyConfig()) -> None:
+        super().__init__(config)
+        c = config
+        self.in_dim = STATE_FEATURES + 7 * c.previous_action + 6 * c.command_lag + c.time_input
+        self.register_buffer("feat_mean", torch.zeros(self.in_dim))
+        self.register_buffer("feat_std", torch.ones(self.in_dim))
+        layers: list[nn.Module] = []
+        width = self.in_dim + c.lang_dim
+        for _ in range(c.layers):
+            layers += [nn.Linear(width, c.hidden), nn.LayerNorm(c.hidden), nn.GELU(), nn.Dropout(c.dropout)]
+            width = c.hidden
+        self.mlp = nn.Sequential(*layers)
+        if c.head not in HEADS:
+            raise ValueError(f"unknown head {c.head!r}; valid: {', '.join(HEADS)}")
+        if c.head == "l1":
+            self.arm = nn.Linear(width, c.chunk * ARM_DIMS)
+            self.gripper = nn.Linear(width, c.chunk)
+        else:
+            self.per_step = nn.Linear(width, c.chunk * MIXTURE_WIDTH)
+            self.mixture = ActionHead(MIXTURE_WIDTH, MixtureConfig())
+
+    @property
+    def context(self) -> int:
+        return 1
+
+    def frame_keys(self) -> tuple[str, ...]:
+        return ()
+
+    def inference_keys(self) -> tuple[str, ...]:
+        return ("robot_obs", "scene_obs")
+
+    def image_sizes(self) -> dict[str, int]:
+        return {}
+
+    def inputs(self, robot_obs: torch.Tensor, scene_obs: torch.Tensor, prev_action: torch.Tensor,
+               lag: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """(B, in_dim) unnormalised inputs from state, previous action, command lag and steps since the instruction."""
+        parts = [state_features(robot_obs, scene_obs)]
+        if self.config.previous_action:
+            parts.append(prev_action.float())
+        if self.config.command_lag:
+            parts.append(lag.float())
+        if self.config.time_input:
+            parts.append(t.float()[..., None] / EP_LEN)
+        return torch.cat(parts, dim=-1)
+
+    def set_normalisation(self, inputs: torch.Tensor) -> None:
+        """Fit the input normalisation to training inputs (B, in_dim); it travels in the checkpoint."""
+        self.feat_mean.copy_(inputs.mean(0))
+        self.feat_std.copy_(inputs.std(0).clamp(min=1e-2))  # a nearly constant input (the button) stays small
+
+    def _hidden(self, inputs: torch.Tensor, lang: torch.Tensor) -> torch.Tensor:
+        return self.mlp(torch.cat([(inputs - self.feat_mean) / self.feat_std, lang], dim=-1))
+
+    def _predict(self, inputs: torch.Tensor, lang: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The L1 head's (B, chunk, 6) arm actions and (B, chunk) gripper logits."""
+        h = self._hidden(inputs, lang)
+        return self.arm(h).reshape(-1, self.config.chunk, ARM_DIMS), self.gripper(h)
+
+    def _mixture(self, inputs: torch.Tensor, lang: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The mixture head's parameters per chunk step (B, chunk, ...)."""
+        h = self.per_step(self._hidden(inputs, lang)).reshape(-1, self.config.chunk, MIXTURE_WIDTH)
+        return self.mixture(h)
+
+    def predict_chunk(self, inputs: torch.Tensor, lang: torch.Tensor) -> torch.Tensor:
+        """(B, chunk, 7): the arm actions and the gripper as P(open)."""
+        if self.config.head == "l1":
+            arm, grip = self._predict(inputs, lang)
+            return torch.cat([arm, torch.sigmoid(grip)[..., None]], dim=-1)
+        params = self._mixture(inputs, lang)
+        mode = ActionHead.mode(params)
+        return torch.cat([mode[..., :ARM_DIMS], torch.softmax(params["gripper"], -1)[..., 1:]], dim=-1)
+
+    def loss(self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None
+             ) -> dict[str, torch.Tensor]:
+        """A :class:`~nvs_agents.training.state_data.StateDataset` batch: raw inputs, ``lang`` (B, 384),
+        ``actions`` (B, chunk, 7) labels and their ``mask`` (B, chunk)."""
+        inputs = self.inputs(batch["robot_obs"], batch["scene_obs"], batch["prev_action"], batch["lag"], batch["t"])
+        target, mask = batch["actions"], batch["mask"].float()
+        if self.config.head == "mixture":
+            arm_nll, grip_ce = self.mixture.nll(self._mixture(inputs, batch["lang"]), target)
+            arm, grip = masked_mean(arm_nll, batch["mask"]), masked_mean(grip_ce, batch["mask"])
+            return {"arm_nll": arm, "gripper": grip, "loss": arm + grip}
+        arm, grip = self._predict(inputs, batch["lang"])
+        arm_l1 = (F.l1_loss(arm, target[..., :ARM_DIMS], reduction="none").sum(-1) * mask).sum() / mask.sum()
+        open_ = (target[..., ARM_DIMS] > 0).float()
+        grip_ce = (F.binary_cross_entropy_with_logits(grip, open_, reduction="none") * mask).sum() / mask.sum()
+        return {"arm_l1": arm_l1, "gripper": grip_ce, "loss": arm_l1 + self.config.gripper_weight * grip_ce}
+
+    def step_features(self, frame: dict[str, torch.Tensor]) -> torch.Tensor:
+        return torch.cat([frame["robot_obs"].float(), frame["scene_obs"].float()], dim=-1)
+
+    def act(self, history: torch.Tensor, lang: torch.Tensor, memory: dict[str, Any]) -> torch.Tensor:
+        """The ensembled action for the latest state; ``memory`` keeps the step count, the last
+        action and the chunks predicted so far (cleared with each instruction)."""
+        state = history[:, -1]
+        t = memory.get("t", 0)
+        prev = memory.get("prev", torch.zeros(1, 7, device=state.device))
+        pose = state[0, :6].cpu().numpy()
+        start = memory.setdefault("start_pose", pose)
+        commanded = memory.get("commanded", np.zeros(6, np.float32))
+        lag = torch.from_numpy(command_lag(commanded, pose, start))[None].to(state.device)
+        inputs = self.inputs(state[:, :ROBOT_OBS_DIM], state[:, ROBOT_OBS_DIM:], prev, lag,
+                             torch.full((1,), t, device=state.device))
+        chunk = self.predict_chunk(inputs, lang)[0]  # (chunk, 7): gripper as P(open)
+        chunks = memory.setdefault("chunks", [])
+        chunks.append((t, chunk))
+        del chunks[:-self.config.chunk]
+        preds = [c[t - t0] for t0, c in chunks if t - t0 < len(c)]
+        weights = torch.exp(-self.config.ensemble_decay * torch.arange(len(preds), dtype=torch.float32,
+                                                                        device=state.device).flip(0))
+        mean = (torch.stack(preds) * weights[:, None]).sum(0) / weights.sum()
+        action = torch.cat([mean[:ARM_DIMS].clamp(-1.0, 1.0), torch.where(mean[ARM_DIMS:] > 0.5, 1.0, -1.0)])
+        memory["t"], memory["prev"] = t + 1, action[None]
+        memory["commanded"] = commanded + action[:ARM_DIMS].cpu().numpy()
+        return action

@@ -1,0 +1,241 @@
+"""The per-task protocol: every task from N sampled starts, one instruction each, a success table.
+
+A chain's average length compounds its tasks' successes (p + p^2 + ... + p^5), so an agent's
+skills are best read task by task first. Start ``k`` of ``task`` is the language env's reset
+for that task (a start where it is feasible) seeded by (run seed, task, k); the agent is reset,
+gets the task's instruction in the chosen phrasing and has ``ep_len`` steps. Episodes stream to
+``<out>/episodes.jsonl`` (``resume`` skips the finished ones), then ``tasks.json`` and
+``tasks.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+from nvs_envs import EP_LEN
+from nvs_envs.benchmark.agents import AgentSource, check_agent_spec
+from nvs_envs.benchmark.runner import (
+    WrapperSpec, _check_action, _fault, check_run_fields, check_stored_config, load_records, repair_tail,
+    result_versions,
+)
+from nvs_envs.envs.desk_env import DeskEnv
+from nvs_envs.provenance import package_version
+from nvs_envs.tasks import TASK_NAMES
+
+TASKS_VERSION = 1
+
+
+@dataclass(frozen=True)
+class TaskEvalConfig:
+    """What determines a per-task evaluation's results."""
+
+    agent: str = "expert"
+    starts: int = 20  # sampled starts per task
+    scene: str = "D"
+    ep_len: int = EP_LEN
+    phrasing: str = "eval"
+    obs_mode: str = "state"
+    wrappers: tuple[WrapperSpec, ...] = ()
+    seed: int = 0
+    tasks: tuple[str, ...] = TASK_NAMES
+
+    def __post_init__(self) -> None:
+        check_run_fields(self)
+        if int(self.starts) < 1:
+            raise ValueError(f"starts must be >= 1, got {self.starts}")
+        unknown = [t for t in self.tasks if t not in TASK_NAMES]
+        if unknown or not self.tasks:
+            raise ValueError(f"unknown task(s) {unknown or '(none given)'}; valid: {', '.join(TASK_NAMES)}")
+        object.__setattr__(self, "tasks", tuple(self.tasks))
+
+    def to_json(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out.update(wrappers=[w.to_json() for w in self.wrappers], tasks=list(self.tasks), protocol="tasks",
+                   version=TASKS_VERSION, mujoco=package_version("mujoco"))
+        return json.loads(json.dumps(out))
+
+
+def start_seed(seed: int, task: str, k: int) -> int:
+    """The seed of start ``k`` of ``task`` (for the env's reset and a stochastic agent)."""
+    return int(np.random.SeedSequence([int(seed), TASK_NAMES.index(task), int(k)]).generate_state(1)[0])
+
+
+def make_task_env(config: TaskEvalConfig) -> gym.Env:
+    """The language env of the run's scene, phrasing and obs mode under the run's wrappers."""
+    env: gym.Env = DeskEnv(scene=config.scene, obs_mode=config.obs_mode, phrasing=config.phrasing)
+    for wrapper in config.wrappers:
+        env = wrapper.build(env)
+    return env
+
+
+def run_episode(env: gym.Env, source: AgentSource, task: str, k: int, config: TaskEvalConfig) -> dict[str, Any]:
+    """One start of one task: ``{"task", "start", "success", "steps", "reason"}`` (agent faults fail it)."""
+    seed = start_seed(config.seed, task, k)
+    record: dict[str, Any] = {"task": task, "start": k, "success": False, "steps": 0, "reason": None}
+    obs, _ = env.reset(seed=seed, options={"task": task})
+    try:
+        agent = source.for_chain(seed)
+        agent.reset()
+    except Exception as exc:  # noqa: BLE001 - a broken agent fails its episode, not the run
+        record["reason"] = _fault("agent_error", exc)
+        return record
+    for step in range(1, config.ep_len + 1):
+        try:
+            action = agent.act(obs)
+        except Exception as exc:  # noqa: BLE001
+            record.update(reason=_fault("agent_error", exc), steps=step - 1)
+            return record
+        action, reason = _check_action(action, env.action_space.shape)
+        if reason is not None:
+            record.update(reason=reason, steps=step - 1)
+            return record
+        try:
+            obs, _, _, _, info = env.step(action)
+        except Exception as exc:  # noqa: BLE001
+            record.update(reason=_fault("env_error", exc), steps=step - 1)
+            return record
+        if info["is_success"]:
+            record.update(success=True, steps=step)
+            return record
+    record.update(reason="timeout", steps=config.ep_len)
+    return record
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(config: TaskEvalConfig) -> None:
+    os.environ.setdefault("LP_NUM_THREADS", "1")
+    env = make_task_env(config)
+    _WORKER.update(config=config, env=env, source=AgentSource(config.agent, env))
+
+
+def _worker_run(job: tuple[str, int]) -> dict[str, Any]:
+    return run_episode(_WORKER["env"], _WORKER["source"], job[0], job[1], _WORKER["config"])
+
+
+def summarize_tasks(records: Mapping[tuple[str, int], Mapping[str, Any]], tasks: tuple[str, ...]) -> dict[str, Any]:
+    """Per-task successes, starts and rate, the mean over tasks and the mean steps of successes."""
+    per_task = {}
+    for task in tasks:
+        recs = [r for (t, _), r in records.items() if t == task]
+        wins = [r for r in recs if r["success"]]
+        per_task[task] = {"successes": len(wins), "starts": len(recs), "rate": len(wins) / len(recs) if recs else 0.0,
+                          "mean_steps": float(np.mean([r["steps"] for r in wins])) if wins else None}
+    rates = [e["rate"] for e in per_task.values()]
+    return {"per_task": per_task, "mean_rate": float(np.mean(rates)) if rates else 0.0,
+            "episodes": len(records)}
+
+
+def format_tasks_table(summary: Mapping[str, Any], title: str = "") -> str:
+    """Markdown table: task, successes / starts, rate."""
+    lines = [title] if title else []
+    lines += ["| task | success | rate |", "|---|---|---|"]
+    for task, e in summary["per_task"].items():
+        lines.append(f"| {task} | {e['successes']}/{e['starts']} | {100 * e['rate']:.0f}% |")
+    lines.append(f"| **mean over tasks** | | **{100 * summary['mean_rate']:.1f}%** |")
+    return "\n".join(lines)
+
+
+def plot_tasks(summary: Mapping[str, Any], path: str | Path, title: str = "") -> None:
+    """PNG of each task's success rate, sorted, with the mean over tasks."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    items = sorted(summary["per_task"].items(), key=lambda kv: -kv[1]["rate"])
+    fig, ax = plt.subplots(figsize=(8, 0.22 * len(items) + 1.5))
+    ax.barh(range(len(items)), [100 * e["rate"] for _, e in items], color="tab:green")
+    ax.set_yticks(range(len(items)), [f"{t} ({e['successes']}/{e['starts']})" for t, e in items], fontsize=7)
+    ax.invert_yaxis()
+    ax.axvline(100 * summary["mean_rate"], color="k", ls="--", lw=1)
+    ax.set(xlabel="success rate (%)", xlim=(0, 100),
+           title=title or f"per-task success, mean {100 * summary['mean_rate']:.1f}%")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def evaluate_tasks(config: TaskEvalConfig, out: str | Path | None = None, *, workers: int = 1, resume: bool = False,
+                   progress: bool = True) -> dict[str, Any]:
+    """Run (or finish) the per-task evaluation of ``config``; the results dict (also ``<out>/tasks.json``).
+
+    ``workers=0`` runs in this process, ``workers>=1`` in that many spawned processes (the
+    records do not depend on the number)."""
+    if int(workers) < 0:
+        raise ValueError(f"workers must be >= 0, got {workers}")
+    check_agent_spec(config.agent)
+    config_json = config.to_json()
+    records: dict[tuple[str, int], dict[str, Any]] = {}
+    log = None
+    if out is not None:
+        out = Path(out)
+        cfg_path, log_path = out / "config.json", out / "episodes.jsonl"
+        if cfg_path.exists():
+            if not resume:
+                raise FileExistsError(f"{out} already holds a per-task evaluation; resume it with --resume "
+                                      "or choose another output folder")
+            check_stored_config(cfg_path, config_json)
+        out.mkdir(parents=True, exist_ok=True)
+        cfg_path.write_text(json.dumps(config_json, indent=2) + "\n")
+        records = load_records(log_path, key=lambda r: (r["task"], int(r["start"])))
+        repair_tail(log_path)
+        log = open(log_path, "a")
+    jobs = [(t, k) for t in config.tasks for k in range(config.starts) if (t, k) not in records]
+    bar = tqdm(total=len(config.tasks) * config.starts, initial=len(records), unit="ep", disable=not progress,
+               desc=f"tasks ({config.agent}, {config.scene})", dynamic_ncols=True)
+    start = time.perf_counter()
+
+    def add(rec: dict[str, Any]) -> None:
+        records[(rec["task"], rec["start"])] = rec
+        if log is not None:
+            log.write(json.dumps(rec, separators=(",", ":")) + "\n")
+            log.flush()
+        bar.update(1)
+        bar.set_postfix_str(f"mean {100 * np.mean([r['success'] for r in records.values()]):.0f}%")
+
+    try:
+        for rec in _run(config, jobs, int(workers)):
+            add(rec)
+    finally:
+        bar.close()
+        if log is not None:
+            log.close()
+    wall = time.perf_counter() - start
+    results = {"config": config_json, "versions": result_versions(config.agent),
+               **summarize_tasks(records, config.tasks),
+               "timing": {"workers": int(workers), "episodes_run": len(jobs), "wall_s": round(wall, 3)}}
+    if out is not None:
+        (out / "tasks.json").write_text(json.dumps(results, indent=2) + "\n")
+        plot_tasks(results, out / "tasks.png", title=f"{config.agent} on scene {config.scene} ({config.phrasing}), "
+                   f"{config.starts} starts per task: mean {100 * results['mean_rate']:.1f}%")
+    return results
+
+
+def _run(config: TaskEvalConfig, jobs: list[tuple[str, int]], workers: int) -> Iterator[dict[str, Any]]:
+    if not jobs:
+        return
+    if workers == 0:
+        env = make_task_env(config)
+        source = AgentSource(config.agent, env)
+        try:
+            for task, k in jobs:
+                yield run_episode(env, source, task, k, config)
+        finally:
+            env.close()
+        return
+    with mp.get_context("spawn").Pool(workers, initializer=_worker_init, initargs=(config,)) as pool:
+        yield from pool.imap_unordered(_worker_run, jobs)

@@ -1,0 +1,137 @@
+"""The state policy: its features, its samples (DART labels, previous action, time, phrasings),
+its acting (chunks, temporal ensembling), and that it learns a task from expert demonstrations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+from agents_fakes import FakeLanguage  # noqa: E402
+
+from nvs_agents.agent import load_agent  # noqa: E402
+from nvs_agents.models import make_model  # noqa: E402
+from nvs_agents.models.state import STATE_FEATURES, command_lag, state_features  # noqa: E402
+from nvs_agents.training.state_data import StateDataset  # noqa: E402
+from nvs_agents.training.trainer import train  # noqa: E402
+from nvs_envs.benchmark.tasks_eval import TaskEvalConfig, evaluate_tasks  # noqa: E402
+from nvs_envs.data import open_dataset  # noqa: E402
+from nvs_envs.data.collector import CollectConfig, collect  # noqa: E402
+from nvs_envs.tasks.language import train_phrasings  # noqa: E402
+
+torch.set_num_threads(1)
+
+
+def test_angles_enter_as_sine_and_cosine():
+    robot, scene = np.zeros(15), np.zeros(24)
+    a, b = robot.copy(), scene.copy()
+    a[5], b[11] = np.pi - 1e-6, np.pi - 1e-6  # the TCP's and the red block's yaw just below +pi ...
+    c, d = robot.copy(), scene.copy()
+    c[5], d[11] = -np.pi + 1e-6, -np.pi + 1e-6  # ... and just above -pi: the same orientation
+    fa, fc = state_features(a, b), state_features(c, d)
+    assert fa.shape == (STATE_FEATURES,) and torch.allclose(fa, fc, atol=1e-5)
+    assert not torch.allclose(state_features(robot, scene), fa, atol=0.5)
+
+
+def test_the_command_lag_is_how_far_the_controllers_target_leads_the_hand():
+    from nvs_envs.envs.desk_env import DeskEnv
+    from nvs_envs.experts import make_expert
+
+    env = DeskEnv(scene="D", obs_mode="state", task="open_drawer")
+    obs, _ = env.reset(seed=0)
+    expert = make_expert("open_drawer", env, np.random.default_rng(0))
+    start, commanded, leads = obs["robot_obs"][:6].copy(), np.zeros(6), []
+    for _ in range(40):
+        action = expert.act()
+        obs, *_ = env.step(action)
+        commanded += np.clip(action[:6], -1, 1)
+        controller = env.sim.controller
+        lead = (controller.target_pos - obs["robot_obs"][:3]) / controller.config.pos_step
+        lag = command_lag(commanded, obs["robot_obs"][:6], start)
+        np.testing.assert_allclose(lag[:3], lead, atol=1e-3)
+        leads.append(np.abs(lead).max())
+    assert max(leads) > 0.2  # in a fast move the target runs about a centimetre ahead of the hand
+
+
+@pytest.fixture(scope="module")
+def led_data(tmp_path_factory):
+    """Noisy expert demonstrations of the two LED tasks, state only, with clean actions."""
+    path = tmp_path_factory.mktemp("state") / "led.h5"
+    config = CollectConfig(scenes=("D",), seed=0, tasks=("turn_on_led", "turn_off_led"), tasks_per_episode=2,
+                           cycle_tasks=True, images=False, expert={"action_noise": 0.05})
+    collect(config, path, per_task=12, progress=False)
+    return path
+
+
+def test_samples_hold_the_clean_labels_the_previous_action_and_the_time(led_data):
+    with open_dataset(led_data) as store:
+        data = StateDataset(store, FakeLanguage().encode, chunk=4)
+        clean, executed = store.read("clean_actions", 0, store.n_frames), store.read("rel_actions", 0, store.n_frames)
+        first = store.annotations[0]
+        rows = np.flatnonzero(data.index == first.start + 2)
+        assert len(rows) == 1 and data.t[rows[0]] == 2
+        np.testing.assert_array_equal(data.prev_action[rows[0]], executed[first.start + 1])
+        np.testing.assert_array_equal(data.targets[rows[0]], clean[first.start + 2:first.start + 6])
+        start = np.flatnonzero(data.index == first.start)[0]
+        assert data.t[start] == 0 and not data.prev_action[start].any()  # an instruction starts afresh
+        last = np.flatnonzero(data.index == first.stop - 1)[0]
+        assert data.mask[last].tolist() == [True, False, False, False]  # nothing past the annotation
+    assert not np.array_equal(clean, executed)  # the DART noise is off the labels
+
+
+def test_each_sample_draws_its_phrasing_from_all_of_its_tasks_paraphrases(tmp_path):
+    from agents_fakes import make_store
+
+    lang = FakeLanguage()
+    store, _ = make_store(tmp_path / "play.h5", n_episodes=2, length=20)  # each annotation: its first paraphrase
+    tasks = {a.task for a in store.annotations}
+
+    def phrasings(dataset: StateDataset) -> set[tuple[float, ...]]:
+        return {tuple(np.round(v, 5)) for v in dataset.sample(np.random.default_rng(0), 256)["lang"]}
+
+    def embedded(texts) -> set[tuple[float, ...]]:
+        return {tuple(np.round(v, 5)) for v in lang.encode(list(texts))}
+
+    drawn = phrasings(StateDataset(store, lang.encode, chunk=4, label="executed"))
+    assert drawn == embedded(p for t in tasks for p in train_phrasings(t))
+    own = phrasings(StateDataset(store, lang.encode, chunk=4, label="executed", resample_phrasing=False))
+    assert own == embedded(train_phrasings(t)[0] for t in tasks)
+
+
+@pytest.mark.slow
+def test_the_state_policy_learns_the_led_tasks_from_demonstrations(led_data, tmp_path):
+    ckpt = train(led_data, "state", "cpu", seed=0, out=tmp_path / "run", progress=False,
+                 preset_overrides={"steps": 1500, "ckpt_every": 1500, "log_every": 100})
+    config = TaskEvalConfig(agent=str(ckpt), starts=5, tasks=("turn_on_led", "turn_off_led"), seed=1)
+    results = evaluate_tasks(config, None, workers=0, progress=False)
+    assert results["mean_rate"] >= 0.8, results["per_task"]
+    payload = torch.load(ckpt, weights_only=True)
+    assert payload["config"]["label"] == "clean" and payload["versions"]["torch"] == torch.__version__
+
+
+def test_acting_ensembles_the_chunks_and_restarts_with_each_instruction(led_data, tmp_path):
+    from nvs_envs.envs.desk_env import DeskEnv
+
+    ckpt = train(led_data, "state", "smoke", seed=0, out=tmp_path / "run", progress=False, language=FakeLanguage())
+    env = DeskEnv(scene="D", obs_mode="state")
+    agent = load_agent(ckpt, env, language=FakeLanguage())
+    obs, _ = env.reset(seed=0)
+    for _ in range(12):
+        action = agent.act(obs)
+        assert action.shape == (7,) and np.abs(action).max() <= 1.0 and action[6] in (-1.0, 1.0)
+        obs, *_ = env.step(action)
+    assert agent._memory["t"] == 12 and len(agent._memory["chunks"]) == make_model("state").config.chunk
+    agent.reset()
+    agent.act(obs)
+    assert agent._memory["t"] == 1 and len(agent._memory["chunks"]) == 1
+
+
+def test_training_on_clean_labels_needs_them_in_the_dataset(tmp_path):
+    from agents_fakes import make_store
+
+    store, _ = make_store(tmp_path / "play.h5", n_episodes=1, length=20)
+    with pytest.raises(ValueError, match="no clean_actions"):
+        train(store, "state", "smoke", out=tmp_path / "a", language=FakeLanguage(), progress=False)
+    ckpt = train(store, "state", "smoke", out=tmp_path / "b", language=FakeLanguage(), progress=False,
+                 model_overrides={"label": "executed"})
+    assert ckpt.exists()
