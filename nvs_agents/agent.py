@@ -22,8 +22,9 @@ import torch
 
 from nvs_agents.models import PolicyModel
 from nvs_agents.training.checkpoint import build_model, load_checkpoint
-from nvs_agents.training.data import Stats, resize_images
+from nvs_agents.training.data import Stats
 from nvs_agents.training.trainer import resolve_device
+from nvs_envs.images import resize_images
 
 
 class PolicyAgent:

@@ -1,8 +1,8 @@
 """Language-annotated training windows over the dataset store (``nvs_envs.data``).
 
 :class:`WindowDataset` reads once, in chunks and with a progress bar, the per-frame arrays a
-model needs (images resized to the model's sizes with ``cv2.INTER_AREA``, the same function
-the agent uses), the relative actions and robot states, and then serves random windows from
+model needs (images resized to the model's sizes by :func:`nvs_envs.images.resize_images`, as
+the agent and the store do), the relative actions and robot states, and then serves random windows from
 memory: a window of ``L`` consecutive frames inside one language annotation (a shorter
 annotation is padded with its last frame and masked). Only the frames that some annotation
 covers are loaded (windows never leave an annotation), optionally only those of episodes in
@@ -19,18 +19,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-import cv2
 import numpy as np
 import torch
 from tqdm.auto import tqdm
 
 from nvs_agents.models.skills import SkillLabelConfig, label_episode
+from nvs_envs.images import resize_images
 
 IMAGE_KEYS = ("rgb_static", "rgb_gripper", "rgb_novel")
 
 
 class Store(Protocol):
-    """What this module reads of ``nvs_envs.data``'s dataset (see /work/notes/dataset_api.md)."""
+    """What this module reads of ``nvs_envs.data``'s dataset (see :mod:`nvs_envs.data.store`)."""
 
     n_frames: int
     keys: tuple[str, ...]
@@ -47,15 +47,6 @@ def open_store(path: str | Path) -> Store:
     except ImportError as exc:
         raise RuntimeError(f"the dataset store nvs_envs.data.store is not available: {exc}") from exc
     return open_dataset(path)
-
-
-def resize_images(images: np.ndarray, size: int) -> np.ndarray:
-    """(N, H, W, 3) or (H, W, 3) uint8 -> the same at size x size (area interpolation; no-op at size)."""
-    if images.shape[-3] == size and images.shape[-2] == size:
-        return images
-    if images.ndim == 3:
-        return cv2.resize(images, (size, size), interpolation=cv2.INTER_AREA)
-    return np.stack([cv2.resize(im, (size, size), interpolation=cv2.INTER_AREA) for im in images])
 
 
 @dataclass(frozen=True)
@@ -109,6 +100,11 @@ class WindowDataset:
             raise ValueError(f"the dataset has no {missing}{hint}; it has {list(store.keys)}")
         if window < 1:
             raise ValueError(f"window must be >= 1, got {window}")
+        stored = getattr(store, "image_size", None)
+        small = {k: sizes[k] for k in frame_keys if stored is not None and sizes[k] > stored}
+        if small:
+            raise ValueError(f"the dataset stores its images at {stored} x {stored}, smaller than the model's inputs "
+                             f"{small}: render it again at that size (nvs-collect render --image-size)")
         self.window = window
         n = int(store.n_frames)
         actions = store.read("rel_actions", 0, n).astype(np.float32)

@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
-from nvs_agents.training.data import WindowDataset, resize_images
+from nvs_agents.training.data import WindowDataset
+from nvs_envs.images import resize_images
 
 
 def _static_pair(env: Any, rng: np.random.Generator, viewpoint: Any) -> tuple[np.ndarray, np.ndarray]:

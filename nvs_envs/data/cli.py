@@ -2,6 +2,8 @@
 
     nvs-collect --scenes A,B,C,D --steps 200000 --workers 2 --out data/play.h5 --seed 0
     nvs-collect --scenes D --per-task 100 --tasks-per-episode 1 --noise 0.5 --workers 2 --out data/D.h5
+    nvs-collect --scenes D --per-task 100 --noise 0.5 --state-only --workers 2 --out data/D_state.h5
+    nvs-collect render data/D_state.h5 data/D_84.h5 --image-size 84 --workers 2
     nvs-collect export data/play.h5 data/calvin_play/training
     nvs-collect import data/calvin_play/training data/play_again.h5
     nvs-collect replay data/play.h5 --episodes 0,1,2
@@ -20,12 +22,12 @@ from collections.abc import Sequence
 
 from nvs_envs.data.store import COMPRESSIONS, DatasetError, open_dataset
 
-SUBCOMMANDS = ("collect", "export", "import", "replay", "info")
+SUBCOMMANDS = ("collect", "render", "export", "import", "replay", "info")
 
 
 def _collect_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="nvs-collect", description="Collect play-style data with the scripted experts "
-                                "(subcommands: export, import, replay, info; see nvs-collect SUBCOMMAND -h).")
+                                "(subcommands: render, export, import, replay, info; see nvs-collect SUBCOMMAND -h).")
     p.add_argument("--scenes", default="D", help="comma-separated scenes; episodes go round-robin (default D)")
     size = p.add_mutually_exclusive_group(required=True)
     size.add_argument("--episodes", type=int, help="collect until the file holds this many episodes")
@@ -38,6 +40,8 @@ def _collect_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--depth", action="store_true", help="also record depth_static / depth_gripper")
     p.add_argument("--novel-view", action="store_true", help="also record rgb_novel / novel_theta (warp backend)")
+    p.add_argument("--image-size", type=int, default=None, metavar="N",
+                   help="store the RGB images resized to N x N (e.g. 84, the models' input; default: as rendered)")
     p.add_argument("--state-only", action="store_true",
                    help="record no camera images (state, actions and labels only; no rendering, several times faster)")
     p.add_argument("--no-clean-actions", action="store_true",
@@ -82,7 +86,8 @@ def _collect(argv: Sequence[str]) -> None:
                            depth=a.depth, novel_view=a.novel_view, tasks_per_episode=a.tasks_per_episode,
                            tasks=None if a.tasks is None else tuple(t.strip() for t in a.tasks.split(",")),
                            expert=_expert_fields(a.noise, a.expert), images=not a.state_only,
-                           clean_actions=not a.no_clean_actions, cycle_tasks=a.per_task is not None, **kwargs)
+                           clean_actions=not a.no_clean_actions, cycle_tasks=a.per_task is not None,
+                           image_size=a.image_size, **kwargs)
     try:
         s = collect(config, a.out, episodes=a.episodes, steps=a.steps, per_task=a.per_task, workers=a.workers,
                     compression=a.compression, progress=not a.no_progress)
@@ -92,6 +97,33 @@ def _collect(argv: Sequence[str]) -> None:
         sys.exit(130)
     print(f"{s.path}: +{s.new_episodes} episodes, +{s.new_steps} steps (subtask success "
           f"{s.successes}/{s.attempts}); now {s.n_episodes} episodes, {s.n_frames} steps")
+
+
+def _render(argv: Sequence[str]) -> None:
+    from nvs_envs.data.render import RenderConfig, render_dataset
+
+    p = argparse.ArgumentParser(prog="nvs-collect render", description="Add camera images to a state-only dataset "
+                                "by replaying its episodes from their start states (resumable).")
+    p.add_argument("dataset", help="a state-only dataset (nvs-collect --state-only)")
+    p.add_argument("out", help="output .h5 file (resumed if it exists)")
+    p.add_argument("--image-size", type=int, default=84, metavar="N",
+                   help="store the RGB images resized to N x N (default 84; 0: as rendered)")
+    p.add_argument("--novel-view", action="store_true", help="also render rgb_novel / novel_theta (warp backend)")
+    p.add_argument("--depth", action="store_true", help="also store depth (needs --image-size 0)")
+    p.add_argument("--episodes", type=int, default=None, help="render only the first N episodes")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--compression", choices=COMPRESSIONS, default="lzf")
+    p.add_argument("--no-progress", action="store_true")
+    a = p.parse_args(argv)
+    config = RenderConfig(image_size=a.image_size or None, novel_view=a.novel_view, depth=a.depth)
+    try:
+        s = render_dataset(a.dataset, a.out, config, episodes=a.episodes, workers=a.workers,
+                           compression=a.compression, progress=not a.no_progress)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: {a.out} keeps every committed episode; rerun the same command to continue",
+              file=sys.stderr)
+        sys.exit(130)
+    print(f"{s.path}: +{s.new_episodes} episodes; now {s.n_episodes} episodes, {s.n_frames} frames")
 
 
 def _export(argv: Sequence[str]) -> None:
@@ -171,7 +203,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     """Entry point of ``nvs-collect`` (collect by default; export / import / replay / info subcommands)."""
     args = list(sys.argv[1:] if argv is None else argv)
     command = args.pop(0) if args and args[0] in SUBCOMMANDS else "collect"
-    run = {"collect": _collect, "export": _export, "import": _import, "replay": _replay, "info": _info}[command]
+    run = {"collect": _collect, "render": _render, "export": _export, "import": _import, "replay": _replay, "info": _info}[command]
     try:
         run(args)
     except (DatasetError, ValueError) as exc:

@@ -33,7 +33,8 @@ from tqdm import tqdm
 
 from nvs_envs import EP_LEN
 from nvs_envs.data.replay import pack_state
-from nvs_envs.data.store import Annotation, DatasetWriter, frame_keys
+from nvs_envs.data.store import RGB_KEYS, Annotation, DatasetWriter, check_image_size, frame_keys
+from nvs_envs.images import resize_images
 from nvs_envs.provenance import package_version
 from nvs_envs.scene.variants import SCENES
 from nvs_envs.tasks import TASK_NAMES, feasible_tasks, get_task, sample_phrasing, symbolic_state
@@ -60,6 +61,7 @@ class CollectConfig:
     images: bool = True  # record the camera images (False: state only, no rendering, several times faster)
     clean_actions: bool = True  # record the expert's action without its DART noise (the label) beside the executed one
     cycle_tasks: bool = False  # episode i starts with task i mod len(tasks), from a start where it is feasible
+    image_size: int | None = None  # store the RGB images resized to this square side (None: as rendered)
 
     def __post_init__(self) -> None:
         scenes = tuple(str(s).upper() for s in self.scenes)
@@ -72,6 +74,9 @@ class CollectConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if (self.depth or self.novel_view) and not self.images:
             raise ValueError("depth and novel views need the camera images (images=True)")
+        if self.image_size is not None and not self.images:
+            raise ValueError("image_size needs the camera images (images=True)")
+        check_image_size(self.image_size, self.depth)
         if self.done_patience < 0:
             raise ValueError(f"done_patience must be >= 0, got {self.done_patience}")
         if self.tasks is not None:
@@ -86,6 +91,8 @@ class CollectConfig:
         out = dataclasses.asdict(self)
         out["scenes"] = list(self.scenes)
         out["tasks"] = None if self.tasks is None else list(self.tasks)
+        if self.image_size is None:  # absent, so that files written before the field existed still resume
+            del out["image_size"]
         return out
 
 
@@ -227,7 +234,15 @@ def collect_episode(config: CollectConfig, index: int, expert_factory: ExpertFac
         attempts.append((task, success))
         if success:
             annotations.append(Annotation(first, steps, task, sample_phrasing(task, rng, split="train")))
-    return EpisodeData(index, scene, env_seed, rec.frames(), annotations, start_state, attempts)
+    return EpisodeData(index, scene, env_seed, sized_frames(rec.frames(), config.image_size), annotations,
+                       start_state, attempts)
+
+
+def sized_frames(frames: dict[str, np.ndarray], image_size: int | None) -> dict[str, np.ndarray]:
+    """``frames`` with their RGB images resized to ``image_size`` (in the worker: less to send and compress)."""
+    if image_size is None:
+        return frames
+    return {k: resize_images(v, image_size) if k in RGB_KEYS else v for k, v in frames.items()}
 
 
 @dataclass
@@ -297,7 +312,8 @@ def collect(config: CollectConfig, out: str | os.PathLike, *, episodes: int | No
         raise ValueError(f"workers must be >= 1, got {workers}")
     _expert_config(config)  # a bad expert option fails here, not in a worker
     writer = DatasetWriter(out, file_config(config, expert_factory), depth=config.depth, novel=config.novel_view,
-                           images=config.images, clean=config.clean_actions, compression=compression)
+                           images=config.images, clean=config.clean_actions, compression=compression,
+                           image_size=config.image_size)
     summary = CollectSummary(str(out), 0, 0, 0, 0, writer.n_episodes, writer.n_frames)
     pool = TASK_NAMES if config.tasks is None else config.tasks
     counts = writer.task_counts()

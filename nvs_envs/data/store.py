@@ -6,12 +6,14 @@ decompressing only the chunks it touches, h5py is already a dependency (Zarr wou
 more, with a format that changed between its major versions), and every HDF5 tool can
 inspect the file.
 
-Layout (the contract is notes/dataset_api.md): per-frame datasets along axis 0 (images
-uint8, depth float32 metres, state and actions float32), group ``episodes`` (start, stop,
+Layout: per-frame datasets along axis 0 (images uint8, at the cameras' resolutions or, with
+the ``image_size`` attr, resized to one square side; depth float32 metres, state and actions
+float32), group ``episodes`` (start, stop,
 scene, seed, and ``start_state``: the full simulator state of each episode's first frame, see
 :mod:`nvs_envs.data.replay`), group ``lang`` (start, stop, task, phrasing, episode), and root
 attrs with the committed counts ``n_frames``, ``n_episodes``, ``n_annotations``, the
 collection ``config`` and the ``versions`` that made the file (JSON).
+The format is documented for users in docs/dataset.md.
 
 Chunking and compression were chosen by measurement (benchmarks/collect_speed.py on expert
 play data; raw RGB + state is 141 kB/step): images and depth in chunks of 16 frames, vectors
@@ -43,6 +45,7 @@ import numpy as np
 
 from nvs_envs.cameras import GRIPPER, STATIC
 from nvs_envs.errors import NvsEnvsError
+from nvs_envs.images import resize_images
 from nvs_envs.provenance import versions
 from nvs_envs.scene.variants import SCENES
 from nvs_envs.state import ROBOT_OBS_DIM, SCENE_OBS_DIM
@@ -70,6 +73,8 @@ FRAME_SPECS: dict[str, tuple[tuple[int, ...], np.dtype]] = {
     "clean_actions": ((7,), np.dtype(np.float32)),
 }
 IMAGE_KEYS = ("rgb_static", "rgb_gripper")
+RGB_KEYS = ("rgb_static", "rgb_gripper", "rgb_novel")  # the keys a file's image_size applies to
+MIN_IMAGE_SIZE = 16
 STATE_KEYS = ("robot_obs", "scene_obs", "actions", "rel_actions")
 CLEAN_KEYS = ("clean_actions",)  # the expert's relative action before its DART noise, as a label
 DEPTH_KEYS = ("depth_static", "depth_gripper")
@@ -112,6 +117,28 @@ class Annotation:
     episode: int = -1
 
 
+def frame_spec(key: str, image_size: int | None = None) -> tuple[tuple[int, ...], np.dtype]:
+    """Shape of one frame of ``key`` and its dtype in a file whose RGB images are stored at
+    ``image_size`` x ``image_size`` (None: the cameras' own resolutions)."""
+    shape, dtype = FRAME_SPECS[key]
+    if image_size is not None and key in RGB_KEYS:
+        shape = (image_size, image_size, 3)
+    return shape, dtype
+
+
+def check_image_size(image_size: int | None, depth: bool) -> None:
+    """ValueError unless ``image_size`` is None or a side from MIN_IMAGE_SIZE up to the gripper
+    camera's (no image is stored larger than rendered), without depth (depth is not resampled)."""
+    if image_size is None:
+        return
+    largest = min(GRIPPER.height, GRIPPER.width)
+    if not MIN_IMAGE_SIZE <= image_size <= largest:
+        raise ValueError(f"image_size must be from {MIN_IMAGE_SIZE} to {largest} (the gripper camera's side), "
+                         f"got {image_size}")
+    if depth:
+        raise ValueError("depth is stored at the cameras' resolutions only: drop depth or image_size")
+
+
 def frame_keys(depth: bool, novel: bool, *, images: bool = True, clean: bool = False) -> tuple[str, ...]:
     """Names of the per-frame datasets of a file with or without camera images (depth and novel
     views need them) and the expert's clean actions."""
@@ -119,6 +146,11 @@ def frame_keys(depth: bool, novel: bool, *, images: bool = True, clean: bool = F
         raise ValueError("depth and novel views are recorded only with the camera images")
     return ((IMAGE_KEYS if images else ()) + STATE_KEYS + (CLEAN_KEYS if clean else ())
             + (DEPTH_KEYS if depth else ()) + (NOVEL_KEYS if novel else ()))
+
+
+def _image_size(f: h5py.File) -> int | None:
+    """The square side a file's RGB images are stored at (None: the cameras' own)."""
+    return int(f.attrs.get("image_size", 0)) or None
 
 
 def _file_keys(f: h5py.File) -> tuple[str, ...]:
@@ -187,6 +219,7 @@ class PlayDataset:
             self.versions: dict[str, Any] | None = json.loads(f.attrs["versions"]) if "versions" in f.attrs else None
             self.fps = int(f.attrs["fps"])
             self.compression = str(f.attrs.get("compression", ""))
+            self.image_size = _image_size(f)  # RGB images' stored side; None: the cameras' own
             self.episodes = self._read_episodes(f)
             self.annotations = self._read_annotations(f)
             st = f["episodes"].get("start_state")
@@ -299,13 +332,18 @@ class DatasetWriter:
     """Creates a dataset file, or reopens one to append (truncating uncommitted rows).
 
     ``config`` (JSON-serialisable) describes how the data was made; reopening needs the same
-    config, depth and novel flags, or raises DatasetError saying what differs.
+    config, depth and novel flags and image size, or raises DatasetError saying what differs.
+    With ``image_size`` the RGB images are stored resized to that square side (by
+    :func:`nvs_envs.images.resize_images`, as a model of that input size resizes them itself).
     """
 
     def __init__(self, path: str | os.PathLike, config: Mapping[str, Any], depth: bool = False,
-                 novel: bool = False, *, images: bool = True, clean: bool = False, compression: str = "lzf") -> None:
+                 novel: bool = False, *, images: bool = True, clean: bool = False, compression: str = "lzf",
+                 image_size: int | None = None) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f"unknown compression {compression!r}; valid: {', '.join(COMPRESSIONS)}")
+        check_image_size(image_size, depth)
+        self.image_size = image_size
         self.path = Path(path)
         self.config_json = canonical_config(config)
         self.keys = frame_keys(depth, novel, images=images, clean=clean)
@@ -323,12 +361,13 @@ class DatasetWriter:
             f.attrs.update(format=FORMAT, version=VERSION, fps=FPS, n_frames=0, n_episodes=0, n_annotations=0,
                            config=self.config_json, versions=json.dumps(versions()), depth="depth_static" in self.keys,
                            novel="rgb_novel" in self.keys, images="rgb_static" in self.keys,
-                           clean="clean_actions" in self.keys, compression=compression)
+                           clean="clean_actions" in self.keys, compression=compression,
+                           image_size=self.image_size or 0)
             comp = {} if compression == "none" else {"compression": compression}
             if compression == "gzip":
                 comp["compression_opts"] = GZIP_LEVEL
             for key in self.keys:
-                shape, dtype = FRAME_SPECS[key]
+                shape, dtype = frame_spec(key, self.image_size)
                 chunk = IMAGE_CHUNK if len(shape) >= 2 else VECTOR_CHUNK
                 f.create_dataset(key, shape=(0, *shape), maxshape=(None, *shape), dtype=dtype,
                                  chunks=(chunk, *shape), shuffle=bool(comp) and dtype.kind == "f", **comp)
@@ -353,6 +392,10 @@ class DatasetWriter:
             if keys != self.keys:
                 raise DatasetError(f"{self.path}: the file has frame keys {keys}, the writer was asked for "
                                    f"{self.keys} (image / clean-action / depth / novel-view flags differ)")
+            stored_size = _image_size(f)
+            if stored_size != self.image_size:
+                raise DatasetError(f"{self.path}: the file stores images at side {stored_size or 'native'}, "
+                                   f"the writer was asked for {self.image_size or 'native'}")
             self._truncate(f)
         except Exception:
             f.close()
@@ -377,7 +420,8 @@ class DatasetWriter:
                        scene: str = "D", seed: int = -1, start_state: np.ndarray | None = None) -> int:
         """Append one whole episode and commit it; returns its index.
 
-        ``frames`` holds every key of this file (T frames each); ``annotations`` are objects or
+        ``frames`` holds every key of this file (T frames each; RGB images at the cameras' size or
+        already at the file's image size); ``annotations`` are objects or
         mappings with start, stop (episode-local, half-open), task and phrasing; ``start_state``
         is an optional float vector (the packed simulator state of frame 0).
         """
@@ -420,8 +464,10 @@ class DatasetWriter:
         out: dict[str, np.ndarray] = {}
         n = None
         for key in self.keys:
-            shape, dtype = FRAME_SPECS[key]
+            shape, dtype = frame_spec(key, self.image_size)
             arr = np.asarray(frames[key])
+            if self.image_size is not None and key in RGB_KEYS and arr.shape[1:] == FRAME_SPECS[key][0]:
+                arr = resize_images(arr, self.image_size)
             if arr.ndim != len(shape) + 1 or arr.shape[1:] != shape:
                 raise ValueError(f"frames[{key!r}] must have shape (T, {', '.join(map(str, shape))}), got {arr.shape}")
             if dtype.kind == "u" and arr.dtype != dtype:
