@@ -224,14 +224,20 @@ def _video_for(chain: Chain, video_dir: str | None, video_k: int) -> ChainVideo 
 
 
 # ----------------------------------------------------------------- workers
+def single_thread_workers() -> None:
+    """One math-library thread per worker process (unless the user set their own): several
+    multi-threaded workers on few cores thrash. Call before the agent first imports torch."""
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "LP_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
 def _worker_main(config: EvalConfig, video_dir: str | None, video_k: int, conn: Connection) -> None:
     """A worker process: build env and agent, then run the chains the main process sends.
 
     Workers are the parallelism, so a learned agent's math libraries get one thread each
-    (unless the user set their own): several multi-threaded workers on few cores thrash.
+    (see :func:`single_thread_workers`).
     """
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ.setdefault(var, "1")  # read when torch is first imported, by the agent below
+    single_thread_workers()
     try:
         env = make_env(config, render=video_k > 0)
         source = AgentSource(config.agent, env)

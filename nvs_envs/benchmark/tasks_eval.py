@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import multiprocessing as mp
-import os
 import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -28,7 +27,7 @@ from nvs_envs import EP_LEN
 from nvs_envs.benchmark.agents import AgentSource, check_agent_spec
 from nvs_envs.benchmark.runner import (
     WrapperSpec, _check_action, _fault, check_run_fields, check_stored_config, load_records, repair_tail,
-    result_versions,
+    result_versions, single_thread_workers,
 )
 from nvs_envs.envs.desk_env import DeskEnv
 from nvs_envs.provenance import package_version
@@ -117,7 +116,7 @@ _WORKER: dict[str, Any] = {}
 
 
 def _worker_init(config: TaskEvalConfig) -> None:
-    os.environ.setdefault("LP_NUM_THREADS", "1")
+    single_thread_workers()
     env = make_task_env(config)
     _WORKER.update(config=config, env=env, source=AgentSource(config.agent, env))
 
