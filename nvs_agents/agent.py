@@ -1,6 +1,8 @@
 """Trained models as agents of the evaluation runner's protocol: ``reset()`` and ``act(obs) -> action``.
 
-``load_agent(path, env)`` is what ``nvs-eval --agent <checkpoint>`` calls. The agent embeds
+``load_agent(path, env)`` is what ``nvs-eval --agent <checkpoint>`` calls, through
+:data:`CHECKPOINTS`, the checkpoint format this package names under the entry-point group
+``nvs_desk.checkpoints``. The agent embeds
 ``obs["instruction"]`` through the language cache, resizes the images exactly as training
 did, turns each frame into the model's features once and keeps a rolling buffer of the last
 ``context`` of them (T = 15 for NVSPolicy). A new instruction starts a new buffer, as
@@ -14,13 +16,15 @@ with such a wrapper over ``env`` (warp backend, keyframes, the angle setting of 
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from nvs_agents.models import PolicyModel
+from nvs_agents.models import MODELS, PolicyModel
 from nvs_agents.training.checkpoint import build_model, load_checkpoint
 from nvs_agents.training.data import Stats
 from nvs_agents.training.trainer import resolve_device
@@ -107,3 +111,19 @@ def load_agent(path: str | Path, env: Any = None, *, language: Any = None, devic
         language = shared_encoder()
     return PolicyAgent(build_model(payload), Stats.from_dict(payload["stats"]), language, env, device, seed,
                        payload.get("variant", ""))
+
+
+def checkpoint_obs_mode(path: str | Path) -> str:
+    """The observation mode the agent of a checkpoint reads: ``state`` for a model of state, else ``rgb``."""
+    return "state" if MODELS[load_checkpoint(path)["model"]].uses_state else "rgb"
+
+
+@dataclass(frozen=True)
+class CheckpointFormat:
+    """What the evaluation needs of a checkpoint format: an agent, and the observations it reads."""
+
+    load: Callable[[str, Any], PolicyAgent]
+    obs_mode: Callable[[str], str]
+
+
+CHECKPOINTS = CheckpointFormat(load=load_agent, obs_mode=checkpoint_obs_mode)

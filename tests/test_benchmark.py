@@ -31,7 +31,9 @@ from nvs_envs.benchmark import (
     NUM_CHAINS, AgentSource, CallableAgent, DeskChainEnv, EvalConfig, RandomAgent, SB3Agent, chain_seed,
     chains_digest, check_agent_spec, compare_table, eval_scene_obs, evaluate, sample_chains, summarize,
 )
+from nvs_envs.benchmark import agents as agents_module
 from nvs_envs.benchmark import cli, sequences
+from nvs_envs.benchmark.agents import default_obs_mode, load_checkpoint_agent
 from nvs_envs.benchmark.eval_reset import SETTLE_STEPS, YAW_RANGE
 from nvs_envs.benchmark.runner import NVS_WRAPPER, ResultStore, load_records
 from nvs_envs.scene.variants import BLOCKS, SCENES
@@ -275,17 +277,20 @@ def test_agent_specs_give_clear_errors(tmp_path, monkeypatch):
         check_agent_spec(str(tmp_path / "missing.pt"))
     ckpt = tmp_path / "ckpt.pt"
     ckpt.write_bytes(b"")
-    monkeypatch.setitem(sys.modules, "nvs_agents.agent", None)  # as if torch / nvs_agents were absent
-    with pytest.raises(ImportError, match=r"nvs-desk\[agents\]"):
+    monkeypatch.setitem(sys.modules, "nvs_agents.agent", None)  # a format that cannot import (no torch)
+    with pytest.raises(ImportError, match=r"checkpoint format 'nvs_train' cannot load.*nvs-desk\[agents\]"):
+        load_checkpoint_agent(str(ckpt), DeskChainEnv(obs_mode="state"))
+    monkeypatch.setattr(agents_module, "CHECKPOINT_GROUP", "no.such.group")  # no format installed at all
+    with pytest.raises(ImportError, match=r"no checkpoint format is installed.*nvs-desk\[agents\]"):
         check_agent_spec(str(ckpt))
     with pytest.raises(ValueError, match="cannot import agent factory"):
         AgentSource("no_such_module:factory", DeskChainEnv(obs_mode="state"))
     assert cli.main(["--agent", "nobody", "--out", str(tmp_path / "x"), "--no-progress"]) == 2
 
 
-def test_a_checkpoint_is_delegated_to_nvs_agents_loaded_once_and_seeded_per_chain(tmp_path, monkeypatch):
-    if importlib.util.find_spec("torch") is None:
-        pytest.skip("torch is not installed")
+def test_a_checkpoint_goes_to_the_installed_format_loaded_once_and_seeded_per_chain(tmp_path, monkeypatch):
+    if importlib.util.find_spec("nvs_agents") is None:
+        pytest.skip("nvs_agents (the package that names the checkpoint format) is not installed")
     loads, seeds = [], []
 
     class Loaded(CheatAgent):
@@ -298,12 +303,14 @@ def test_a_checkpoint_is_delegated_to_nvs_agents_loaded_once_and_seeded_per_chai
 
     fake = types.ModuleType("nvs_agents.agent")
     fake.__spec__ = importlib.machinery.ModuleSpec("nvs_agents.agent", None)
-    fake.load_agent = load_agent
-    monkeypatch.setitem(sys.modules, "nvs_agents.agent", fake)
+    fake.CHECKPOINTS = types.SimpleNamespace(load=load_agent, obs_mode=lambda path: "state")
+    monkeypatch.setitem(sys.modules, "nvs_agents.agent", fake)  # the module the entry point names
     ckpt = tmp_path / "ckpt.pt"
     ckpt.write_bytes(b"")
     evaluate(_cfg(3, str(ckpt)), None, workers=0, progress=False)
     assert loads == [str(ckpt)] and seeds == [chain_seed(0, i) for i in range(3)]
+    assert default_obs_mode(str(ckpt)) == "state" and default_obs_mode("expert") == "state"
+    assert default_obs_mode("test_benchmark:make_cheat_agent") == "rgb"
 
 
 # ----------------------------------------------------------------- the runner

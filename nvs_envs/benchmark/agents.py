@@ -8,10 +8,14 @@ agent gives the same results whatever the number of workers.
 
 Agent specs (strings, resolved inside each worker by :class:`AgentSource`):
 ``"expert"`` (the scripted expert, :class:`nvs_envs.experts.ExpertAgent`), ``"random"``,
-``"package.module:factory"`` (``factory(env, seed) -> Agent``), a checkpoint path (loaded by
-``nvs_agents.agent.load_agent(path, env)``, which needs the ``agents`` extra: torch), or
+``"package.module:factory"`` (``factory(env, seed) -> Agent``), a checkpoint path, or
 ``"pretrained:NAME"``, a checkpoint that an installed package ships and names under the
 entry-point group ``nvs_desk.pretrained`` (``nvs-desk[agents]`` ships ``state``).
+
+Checkpoints are read by the checkpoint formats that installed packages name under the
+entry-point group ``nvs_desk.checkpoints``: objects with ``load(path, env) -> Agent`` and
+``obs_mode(path) -> str`` (the observation mode the agent reads). ``nvs-desk[agents]`` adds
+the format of ``nvs-train``'s checkpoints; this package imports none of them itself.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ BUILTIN_AGENTS = ("expert", "random")
 _FACTORY = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
 PRETRAINED = "pretrained:"
 PRETRAINED_GROUP = "nvs_desk.pretrained"  # entry points: name -> the path of a shipped checkpoint
-STATE_AGENTS = (*BUILTIN_AGENTS, PRETRAINED + "state")  # agents that read no images (nvs-eval runs them on state)
+CHECKPOINT_GROUP = "nvs_desk.checkpoints"  # entry points: name -> a format with load(path, env) and obs_mode(path)
 
 
 def pretrained_path(spec: str) -> Path:
@@ -122,12 +126,12 @@ def check_agent_spec(spec: str) -> str:
         raise ValueError(f"agent spec must be a non-empty string, got {spec!r}")
     if spec.startswith(PRETRAINED):
         pretrained_path(spec)
-        _check_agents_installed()
+        _formats()
         return spec
     if spec in BUILTIN_AGENTS or _FACTORY.match(spec):
         return spec
     if Path(spec).exists():
-        _check_agents_installed()
+        _formats()
         return spec
     if any(c in spec for c in "/\\") or Path(spec).suffix:
         raise FileNotFoundError(f"agent checkpoint {spec!r} does not exist")
@@ -138,24 +142,48 @@ def check_agent_spec(spec: str) -> str:
 _INSTALL_AGENTS = "install them with: pip install 'nvs-desk[agents]'"
 
 
-def _check_agents_installed() -> None:
-    """Fail early, without importing torch here, if a checkpoint cannot be loaded."""
-    for module in ("torch", "nvs_agents.agent"):
+def _formats() -> list[importlib.metadata.EntryPoint]:
+    """The installed checkpoint formats, by name (ImportError if none: found without importing them)."""
+    found = sorted(importlib.metadata.entry_points(group=CHECKPOINT_GROUP), key=lambda ep: ep.name)
+    if not found:
+        raise ImportError(f"no checkpoint format is installed (entry points {CHECKPOINT_GROUP}); {_INSTALL_AGENTS}")
+    return found
+
+
+def _with_format(path: str, use: Callable[[Any], Any]) -> Any:
+    """``use(format)`` with the first installed format that reads ``path`` (several: tried in name order)."""
+    errors: list[tuple[str, Exception]] = []
+    for ep in _formats():
         try:
-            found = importlib.util.find_spec(module) is not None
-        except (ImportError, ValueError):
-            found = False
-        if not found:
-            raise ImportError(f"loading a checkpoint needs nvs_agents and torch, and {module} is missing; "
-                              f"{_INSTALL_AGENTS}")
+            fmt = ep.load()
+        except ImportError as exc:
+            errors.append((ep.name, ImportError(f"checkpoint format {ep.name!r} cannot load ({exc}); "
+                                                f"{_INSTALL_AGENTS}")))
+            continue
+        try:
+            return use(fmt)
+        except Exception as exc:  # noqa: BLE001 - the next format may read it; all failures are reported
+            errors.append((ep.name, exc))
+    if len(errors) == 1:
+        raise errors[0][1]
+    raise ValueError(f"no installed checkpoint format reads {path}: "
+                     + "; ".join(f"{name}: {exc}" for name, exc in errors))
 
 
-def _load_agent_fn() -> Callable[[str, gym.Env], Agent]:
-    try:
-        from nvs_agents.agent import load_agent
-    except ImportError as exc:
-        raise ImportError(f"loading a checkpoint needs nvs_agents with torch ({exc}); {_INSTALL_AGENTS}") from exc
-    return load_agent
+def load_checkpoint_agent(path: str, env: gym.Env) -> Agent:
+    """The agent of checkpoint ``path`` (see the module docstring)."""
+    return _with_format(path, lambda fmt: fmt.load(path, env))
+
+
+def default_obs_mode(spec: str) -> str:
+    """The observation mode an agent reads: ``state`` for the built-ins and for checkpoints of
+    state models, ``rgb`` for the rest (a factory's agent may read anything)."""
+    if spec in BUILTIN_AGENTS:
+        return "state"
+    if spec.startswith(PRETRAINED) or (not _FACTORY.match(spec) and Path(spec).exists()):
+        path = str(pretrained_path(spec)) if spec.startswith(PRETRAINED) else spec
+        return str(_with_format(path, lambda fmt: fmt.obs_mode(path)))
+    return "rgb"
 
 
 def _import_factory(spec: str) -> Callable[[gym.Env, int], Agent]:
@@ -180,11 +208,11 @@ class AgentSource:
         if spec == "expert":
             self._expert_cls()  # import now, so a missing expert fails at start, not per chain
         elif spec.startswith(PRETRAINED):
-            self._loaded = _load_agent_fn()(str(pretrained_path(spec)), env)
+            self._loaded = load_checkpoint_agent(str(pretrained_path(spec)), env)
         elif _FACTORY.match(spec):
             self._factory = _import_factory(spec)
         elif spec != "random":
-            self._loaded = _load_agent_fn()(spec, env)
+            self._loaded = load_checkpoint_agent(spec, env)
 
     @staticmethod
     def _expert_cls() -> type:

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from nvs_envs import EP_LEN
-from nvs_envs.benchmark.agents import BUILTIN_AGENTS, STATE_AGENTS
+from nvs_envs.benchmark.agents import BUILTIN_AGENTS, default_obs_mode
 from nvs_envs.benchmark.results import compare_table, format_table
 from nvs_envs.benchmark.runner import NVS_WRAPPER, PHRASINGS, EvalConfig, evaluate
 from nvs_envs.benchmark.sequences import NUM_CHAINS
@@ -45,8 +45,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the block yaws, phrasings and a stochastic agent (default: 0)")
     p.add_argument("--nvs", action="store_true", help="wrap the env with the novel-view observation wrapper")
     p.add_argument("--obs-mode", default=None, choices=OBS_MODES,
-                   help=f"observation mode (default: state for {', '.join(STATE_AGENTS)}, which read no images, "
-                        "else rgb)")
+                   help="observation mode (default: what the agent reads: state for expert, random and "
+                        "checkpoints of state models, else rgb; rgb with --nvs)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--protocol", default="chains", choices=("chains", "tasks"),
                    help="chains: CALVIN's 5-task chains; tasks: each task from --starts sampled starts, a per-task "
@@ -63,7 +63,11 @@ def _default_out(agent: str, scene: str) -> Path:
 def main(argv: Sequence[str] | None = None) -> int:
     """``nvs-eval``: run or resume an evaluation, print the table, write results.json and results.png."""
     args = _parser().parse_args(argv)
-    obs_mode = args.obs_mode or ("state" if args.agent in STATE_AGENTS and not args.nvs else "rgb")
+    try:
+        obs_mode = args.obs_mode or ("rgb" if args.nvs else default_obs_mode(args.agent))
+    except (ValueError, FileNotFoundError, ImportError) as exc:
+        print(f"nvs-eval: error: {exc}", file=sys.stderr)
+        return 2
     if args.protocol == "tasks":
         return _tasks_main(args, obs_mode)
     try:
