@@ -1,0 +1,22 @@
+"""The experts' actions are pinned: a few episodes of each skill family, regular and with the
+play-data noise, hash to the recorded value. A refactor of the experts must keep it; a change of
+behaviour re-records it (and ``benchmarks/expert_hash.py`` over all tasks and scenes)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+_SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "expert_hash.py"
+_spec = importlib.util.spec_from_file_location("expert_hash", _SCRIPT)
+expert_hash = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(expert_hash)
+
+TASKS = ("lift_red_block_slider", "push_blue_block_right", "place_in_drawer", "open_drawer", "turn_on_lightbulb")
+PINNED = "b661fa1960fecb81e1345817313ef04104d65b9e7b9ec20d97ec21a7e69ea4d0"
+
+
+def test_expert_actions_hash_to_the_pinned_value():
+    digest, episodes, _ = expert_hash.expert_hash(["A", "D"], TASKS, [0])
+    assert episodes == 2 * 2 * len(TASKS)
+    assert digest == PINNED
