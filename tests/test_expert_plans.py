@@ -14,10 +14,9 @@ from nvs_envs.envs.desk_env import DeskEnv
 from nvs_envs.experts import DeskView, ExpertConfig, make_expert
 from nvs_envs.experts import plans
 from nvs_envs.experts.motion import top_down
-from nvs_envs.scene.builder import TABLE_HALF_X, TABLE_Z
+from nvs_envs.scene.geometry import DESK, HAND
 from nvs_envs.scene.variants import BLOCKS
 from nvs_envs.state import DRAWER, SLIDER, block_slice
-from nvs_envs.tasks.symbolic import DRAWER_FLOOR_Z
 
 
 def _start(env: DeskEnv, task: str, seed: int, block: str, x: float, y: float, yaw: float, **joints: float):
@@ -45,7 +44,7 @@ def _run(env: DeskEnv, task: str, seed: int = 0, watch=None, config: ExpertConfi
         if info["is_success"]:
             done = True
             break
-    fallen = [b for b in BLOCKS if view.block_pos(b)[2] < DRAWER_FLOOR_Z]
+    fallen = [b for b in BLOCKS if view.block_pos(b)[2] < DESK.drawer_floor_z]
     assert not fallen, f"{fallen} fell off the desk during {task}"
     return done
 
@@ -80,9 +79,9 @@ def test_a_compartment_block_by_the_wall_is_pushed_clear_and_lifted():
     _start(env, "lift_red_block_slider", 0, "red_block", wall + 0.065, 0.065, np.pi / 2, slider=0.0)
     view = DeskView(env)
     assert view.block_pos("red_block")[1] < plans.DEEP_RAKE_FROM_Y
-    assert view.block_pos("red_block")[0] - wall < plans.HAND_HALF_LENGTH  # no room for the hand
+    assert view.block_pos("red_block")[0] - wall < HAND.half_length  # no room for the hand
     assert _run(env, "lift_red_block_slider")
-    assert view.block_pos("red_block")[0] - wall > plans.HAND_HALF_LENGTH  # it was pushed out first
+    assert view.block_pos("red_block")[0] - wall > HAND.half_length  # it was pushed out first
 
 
 def test_a_compartment_block_by_the_wall_deep_in_is_raked_forward_and_lifted():
@@ -170,7 +169,7 @@ def test_a_halting_move_held_short_of_its_pose_gives_up_soon_after_its_target_ar
         motion = make_expert("lift_red_block_table", env).motion
         view, steps[halt] = motion.view, 0
         # 3 cm into the work surface: the fingertips come to rest on it, the pose out of reach
-        for action in motion.move([0.2, -0.12, TABLE_Z - 0.03], top_down(np.pi / 2), max_steps=200, halt=halt):
+        for action in motion.move([0.2, -0.12, DESK.table_z - 0.03], top_down(np.pi / 2), max_steps=200, halt=halt):
             env.step(action)
             steps[halt] += 1
         assert "table" in env.sim.contacts()["robot"]
@@ -259,7 +258,7 @@ def test_a_long_block_raked_from_the_handle_comes_out_far_enough_for_the_hand():
 def test_a_long_drawer_block_against_the_front_wall_is_taken_along_its_length():
     env = DeskEnv(scene="C", obs_mode="state", task="lift_red_block_drawer")  # red: the long block in C
     env.reset(seed=0, options={"task": "lift_red_block_drawer"})
-    front = DeskView(env).geom_pos("drawer_handle")[1] + plans.DRAWER_INNER_FROM_HANDLE
+    front = DeskView(env).geom_pos("drawer_handle")[1] + DESK.drawer_inner_from_handle
     # lying along x, 8 mm off the front wall: no finger fits between them
     _start(env, "lift_red_block_drawer", 0, "red_block", env.sim.variant.drawer_x, front + 0.028, 0.05, drawer=0.22)
     motion = make_expert("lift_red_block_drawer", env).motion
@@ -406,7 +405,7 @@ def test_a_long_block_turned_against_the_back_wall_is_dragged_out_by_its_front_e
     assert tcp[0] < view.block_pos("pink_block")[0] - 0.02  # behind its front (left) end
     ys: list[float] = []
     assert _run(env, "lift_pink_block_slider", watch=lambda: ys.append(float(view.block_pos("pink_block")[1])))
-    assert min(ys) < plans.SHELF_FRONT_Y - 0.05  # it was dragged out onto the work surface first
+    assert min(ys) < DESK.shelf_front_y - 0.05  # it was dragged out onto the work surface first
 
 
 def test_a_wide_block_taken_off_its_middle_in_a_compartment_is_risen_past_the_lift_mark():
@@ -461,7 +460,7 @@ def test_a_push_toward_the_desk_edge_with_little_room_past_the_mark_keeps_the_bl
             break
     assert done is not None
     p = view.block_pos("blue_block")
-    assert p[2] > plans.TABLE_TOP and p[0] > -TABLE_HALF_X  # still on the desk
+    assert p[2] > DESK.table_z and p[0] > -DESK.table_half_x  # still on the desk
 
 
 def test_the_long_block_along_y_by_the_divider_is_dragged_out_and_lifted():
@@ -475,4 +474,4 @@ def test_the_long_block_along_y_by_the_divider_is_dragged_out_and_lifted():
     assert plans._slanted_compartment_grasp(motion, "pink_block") is None
     ys: list[float] = []
     assert _run(env, "lift_pink_block_slider", watch=lambda: ys.append(float(view.block_pos("pink_block")[1])))
-    assert min(ys) < plans.SHELF_FRONT_Y - 0.05  # taken out on the work surface
+    assert min(ys) < DESK.shelf_front_y - 0.05  # taken out on the work surface

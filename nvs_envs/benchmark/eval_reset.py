@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from nvs_envs.envs.reset import SINK, articulations
-from nvs_envs.scene.builder import TABLE_Z
+from nvs_envs.scene.geometry import DESK
 from nvs_envs.scene.variants import BLOCKS, SceneVariant, get_scene
 from nvs_envs.state import SCENE_OBS_DIM, block_slice
 from nvs_envs.tasks import SymbolicState
@@ -44,6 +44,6 @@ def eval_scene_obs(state: SymbolicState, scene: str | SceneVariant, rng: np.rand
     table_slot = dict(zip(on_table, order))
     for b in BLOCKS:
         xy = table_slot[b] if state.blocks[b] == "table" else v.slider_slots[state.blocks[b]]
-        z = TABLE_Z + v.block_half_size(b)[2] - SINK
+        z = DESK.table_z + v.block_half_size(b)[2] - SINK
         scene_obs[block_slice(b)] = [xy[0], xy[1], z, 0.0, 0.0, rng.uniform(*YAW_RANGE)]
     return scene_obs

@@ -11,24 +11,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from nvs_envs.scene.builder import COMPARTMENT_BACK_WALL_Y, DIVIDER_HALF
+from nvs_envs.scene.geometry import DESK
 from nvs_envs.scene.variants import BLOCKS, SceneVariant
 from nvs_envs.state import DRAWER, LED, LIGHTBULB, SCENE_OBS_DIM, SLIDER, SWITCH, block_slice
 
 # Block centres start 0.2 mm into their support so that the contact is there from the first
 # step (MuJoCo reports contacts only below zero distance when geoms have no margin).
 SINK = 0.0002
-SPAWN_Z = 0.46 - SINK  # block-centre height on the work surface and the shelf
+SPAWN_Z = DESK.table_z + 0.02 - SINK  # block-centre height on the work surface and the shelf (blocks stand 4 cm)
 DRAWER_OPEN = 0.22
 SWITCH_TOP = 0.088
-DRAWER_FLOOR_Z = 0.28
 SURFACES = ("table", "slider_left", "slider_right")
 MAX_TRIES = 1000
 SURFACE_TRIES = 20  # draws of the blocks' surfaces for the default reset
-# The static parts a block may start against but not inside: the compartments' walls
-# (COMPARTMENT_BACK_WALL_Y, DIVIDER_HALF) and the sliding door (assets/desk.xml)
-DOOR_Y = (0.002, 0.018)  # the sliding door's faces
-CLEARANCE = 0.002  # m a block's footprint keeps from them
+CLEARANCE = 0.002  # m a block's footprint keeps from the compartments' walls and the sliding door
 
 
 def _radius(variant: SceneVariant, block: str) -> float:
@@ -49,12 +45,12 @@ def _clear_of_cabinet(variant: SceneVariant, door: float, surface: str, xy: np.n
     x0, travel = variant.slider_x, variant.slider_travel
     lo, hi = xy - half - CLEARANCE, xy + half + CLEARANCE
     door_x = (x0 - door, x0 + travel - door)
-    if lo[0] < door_x[1] and hi[0] > door_x[0] and lo[1] < DOOR_Y[1] and hi[1] > DOOR_Y[0]:
+    if lo[0] < door_x[1] and hi[0] > door_x[0] and lo[1] < DESK.door_y[1] and hi[1] > DESK.door_y[0]:
         return False
     if surface == "slider_left":
-        return hi[1] <= COMPARTMENT_BACK_WALL_Y and lo[0] >= x0 - travel and hi[0] <= x0 - DIVIDER_HALF
+        return hi[1] <= DESK.compartment_back_wall_y and lo[0] >= x0 - travel and hi[0] <= x0 - DESK.divider_half
     if surface == "slider_right":
-        return hi[1] <= COMPARTMENT_BACK_WALL_Y and lo[0] >= x0 + DIVIDER_HALF and hi[0] <= x0 + travel
+        return hi[1] <= DESK.compartment_back_wall_y and lo[0] >= x0 + DESK.divider_half and hi[0] <= x0 + travel
     return True
 
 
@@ -84,7 +80,7 @@ def place_blocks(variant: SceneVariant, rng: np.random.Generator, locations: dic
     """
     boxes = dict(variant.spawn_surfaces)
     boxes["drawer"] = drawer_box(variant)
-    floor_z = {"table": SPAWN_Z, "slider_left": SPAWN_Z, "slider_right": SPAWN_Z, "drawer": DRAWER_FLOOR_Z + 0.02 - SINK}
+    floor_z = {"table": SPAWN_Z, "slider_left": SPAWN_Z, "slider_right": SPAWN_Z, "drawer": DESK.drawer_floor_z + 0.02 - SINK}
     flat = [b for b in BLOCKS if locations[b] in boxes]
     door = float(scene_obs[SLIDER])
     for _ in range(MAX_TRIES):

@@ -15,19 +15,15 @@ import numpy as np
 from nvs_envs.experts.motion import (
     SAFE_Z, Actions, Motion, facing_forward, lean_out, reach_lean, tilted_down, top_down,
 )
-from nvs_envs.envs.reset import DRAWER_FLOOR_Z
-from nvs_envs.scene.builder import COMPARTMENT_BACK_WALL_Y, CABINET_TOP, TABLE_FRONT_Y, TABLE_HALF_X, TABLE_Z
+from nvs_envs.scene.geometry import DESK, HAND
 from nvs_envs.scene.variants import BLOCKS
 from nvs_envs.sim import CONTROL_HZ
 from nvs_envs.state import DRAWER, SLIDER
 from nvs_envs.tasks.predicates import PUSH_MIN_DX
 
-TABLE_TOP = TABLE_Z
-SHELF_TOP = TABLE_Z  # the compartments' floor is level with the work surface
 PLACE_DESCENT_Y = -0.05  # ... and where it goes down to shelf height (clear of table slots)
 PLACE_FRONT_Y = -0.09  # TCP y in front of a compartment when carrying a block in
 PLACE_CARRY_Z = 0.64  # ... and its height: the carried block passes over the door handle
-SHELF_FRONT_Y = 0.02  # front edge of the compartments' floor
 SWITCH_AXIS = np.array([0.0, 0.5, 0.8660254])
 YAW_MARGIN = 0.25  # rad kept from the wrist joint's limits
 CABINET_NEAR_Y = -0.10  # blocks behind this y are near the cabinet front
@@ -35,8 +31,6 @@ COMPARTMENT_FRONT_Y = -0.07  # TCP y in front of the compartments, clear of the 
 CABINET_FRONT_Y = 0.0  # the door's front face and the cabinet walls start here
 HANDLE_FRONT_Y = -0.045  # a hand low over the work surface keeps in front of this y by the door's handle
 HAND_LEANS = (0.0, 0.3, 0.5, 0.7)  # rad toward +y tried, least first, for a hand low by the cabinet
-HAND_HALF_LENGTH = 0.105  # the hand, along its closing axis
-HAND_HALF_WIDTH = 0.035  # the hand, across it
 NEIGHBOUR_RANGE = 0.13  # other blocks this close steer the closing axis away from them
 SWITCH_ON_TILT = 0.45  # rad the fingers lean toward +y when pushing the lever up
 SWITCH_OFF_TILT = 0.7  # rad the fingers lean toward +y to reach the raised lever
@@ -45,7 +39,6 @@ DOOR_CLEAR_Z = 0.66  # TCP height at which the open fingers pass over the door's
 DOOR_SETTLE = 4  # steps the hand holds the door still before letting go
 HOLDING_CLEAR_Z = 0.70  # TCP height at which a held block passes over the door's top
 HANDLE_NUDGE_Z = 0.56  # TCP height nudging the handle with a full hand: its body clears the door's top
-HANDLE_HALF_WIDTH = 0.008  # m: the door handle's bar, half its width along x
 ROTATE_LIFT = 0.06  # m a block is lifted to be turned
 ROTATE_HANDLE_RISE = 0.02  # m more it is lifted there: the hand's body then passes over the handle's top
 ROTATE_AWAY = 0.07  # m from where the task found it that a block is turned and set down (the task fails
@@ -53,10 +46,6 @@ ROTATE_AWAY = 0.07  # m from where the task found it that a block is turned and 
 # rake drew it further
 STACK_LEAN_SHIFT = 0.012  # m toward the robot a leaning hand sets a block down on another: tilted with
 # the hand, the block reaches further back, and set down centred it would come to rest against the door
-FINGER_SPAN = 0.048  # m from the grasp point to each open finger
-FINGER_RADIUS = 0.015
-FINGER_HALF_THICKNESS = 0.011  # m: an open finger, half its extent along the closing axis
-BUTTON_RADIUS = 0.032  # the button's cap: fingers coming down on it would toggle the LED
 PUSH_SHORT = 0.02  # m short of the task's mark at which the cap stops a straight push: only then slant
 # (a block stopped closer turns past the round cap and gets there straight)
 PUSH_SLOPE_RUN = 0.08  # m of x travel, at least, over which a push line sidesteps the button
@@ -74,16 +63,10 @@ GRASP_MAX_WIDTH = 0.072  # m of block the open fingers (8.2 cm apart) close acro
 LONG_GRASP_MAX = 0.081  # m of block length the open fingers straddle with no room to spare
 LONG_GRASP_COST = 4.0  # cost of such a grasp: below that of fingers landing on the drawer's walls
 DRAWER_CLEAR_Y = -0.30  # drawer blocks in front of this y leave a hand closing along y clear of the desk edge
-HAND_FIT = 0.225  # m of compartment width a hand closing along x needs
-HAND_BOX = (np.array([-0.032, -0.104, -0.166]), np.array([0.032, 0.104, -0.074]))  # hand body, TCP frame
-WRIST_BOX = (np.array([-0.044, -0.054, -0.195]), np.array([0.044, 0.088, -0.14]))  # the wrist (link 7) above it
-FINGER_HALF_WIDTH = 0.017  # m: the closed fingertips, half their extent across the closing axis
-COMPARTMENT_BACK_Y = 0.148  # the hand keeps in front of this y low in a compartment (back wall, top plate)
+COMPARTMENT_BACK_Y = DESK.top_plate_front_y - 0.002  # the hand keeps in front of this y low in a compartment (back wall, top plate)
 COMPARTMENT_RISE = 0.07  # m a hand closed on a compartment block rises before it backs out: one taken
 # off its middle (a wide block squared up only in part) hangs tilted, rises less than the hand and may
 # slip out as the hand backs out, so it rises far enough to pass the task's 3 cm first
-FIT_MARGIN = 0.005  # m kept between a hand grasping in a compartment and its walls
-FINGER_GAP = 0.037  # m from the middle of the open hand to a finger's inner face, less a little clearance
 PUSH_ROOM = 0.04  # m between a block and a wall that the pushing fingertips need
 REACH_IN_SPEED = 0.4  # of full speed, moving in over a compartment at SAFE_Z: faster, the stretched-out
 # arm's joints (at their torque limits) lag the target and the hand swings off course
@@ -92,8 +75,6 @@ REACH_POS_TOL = 0.003  # m: a pose the arm brings the TCP this near counts as wi
 REACH_ROT_TOL = 0.03  # rad: ... and this near in rotation
 SLANT_PINCH_OVERLAP = 0.008  # m of a block's half-width along x a slanted pinch keeps between its fingers
 SLANTED_LEANS = (0.2, 0.3, 0.35, 0.4)  # rad toward +y tried for a hand grasping a long block across a compartment
-CLOSED_TIPS = ((np.array([-0.017, -0.016, -0.012]), np.array([0.017, 0.016, 0.013])),  # the closed fingers, TCP
-                (np.array([-0.019, -0.021, -0.044]), np.array([0.019, 0.021, -0.012])))  # frame: tips, and above them
 DEEP_RAKE_LEANS = (0.6, 0.7, 0.8, 0.9, 1.0)  # rad toward +y tried for a hand raking a block out of a compartment's depth
 DEEP_RAKE_Z = 0.006  # m above a block's top that the hand raking it out of a compartment's depth comes down to
 DEEP_RAKE_PRESS = 0.015  # m below that the target runs as it pulls: the fingertips press down behind the block
@@ -107,7 +88,6 @@ DRAG_OUT_YS = (-0.12, -0.07, -0.03)  # block y a drag out of a compartment bring
 HANDLE_GRIP_OFFSET = 0.006  # m in front of the door handle's centre line to grip it
 DRAWER_GRIP_DOWN = 0.2  # rad the fingers gripping the drawer handle point below level: level, the arm stops
 # 2 cm short of the handle in D and B (the fingertips then hold only its front edge and, with action noise, slip)
-DRAWER_INNER_FROM_HANDLE = 0.05  # m from the drawer handle's centre back to its front wall's inner face
 DRAWER_GRASP_RISE = 0.008  # m above a drawer block's middle it is grasped: the hand then passes over the drawer's walls
 DRAWER_NARROW = 0.16  # m of open drawer span below which a hand placing into it lies along x
 RAKE_TO_Y = -0.115  # block y a rake off the cabinet front brings a block to
@@ -193,12 +173,12 @@ def grasp_yaws(m: Motion, block: str, turns: tuple[float, ...] = (0.0,)) -> floa
 
 def _on_table(pos: np.ndarray) -> bool:
     """Whether a block at ``pos`` lies on the work surface (not stacked, held or in a compartment above it)."""
-    return bool(pos[2] < TABLE_TOP + 0.03)
+    return bool(pos[2] < DESK.table_z + 0.03)
 
 
 def _in_drawer(pos: np.ndarray) -> bool:
     """Whether a block at ``pos`` lies in the drawer, below the work surface."""
-    return bool(pos[2] < TABLE_TOP - 0.05)
+    return bool(pos[2] < DESK.table_z - 0.05)
 
 
 def _width_along(m: Motion, block: str, direction: np.ndarray) -> float:
@@ -210,9 +190,9 @@ def _width_along(m: Motion, block: str, direction: np.ndarray) -> float:
 
 
 def _finger_reach(closing: np.ndarray, axis: int) -> float:
-    """How far (at least FINGER_RADIUS) an open finger of a hand closing along ``closing``
+    """How far (at least HAND.finger_radius) an open finger of a hand closing along ``closing``
     reaches from its middle along world ``axis`` (0 x, 1 y): wide across the closing axis."""
-    return max(FINGER_RADIUS, FINGER_HALF_THICKNESS * abs(closing[axis]) + FINGER_HALF_WIDTH * abs(closing[1 - axis]))
+    return max(HAND.finger_radius, HAND.finger_half_thickness * abs(closing[axis]) + HAND.finger_half_width * abs(closing[1 - axis]))
 
 
 def _drawer_clear(m: Motion, block: str, yaw: float) -> bool:
@@ -222,10 +202,10 @@ def _drawer_clear(m: Motion, block: str, yaw: float) -> bool:
     v = m.view
     closing = _closing(yaw)
     p = v.block_pos(block)[:2] + _drawer_shift(m, block, yaw)
-    front = v.geom_pos("drawer_handle")[1] + DRAWER_INNER_FROM_HANDLE
-    fingers_y = [p[1] + side * FINGER_SPAN * closing[1] for side in (-1, 1)]
-    reach = HAND_HALF_LENGTH * abs(closing[1]) + HAND_HALF_WIDTH * abs(closing[0])
-    return min(fingers_y) > front + _finger_reach(closing, 1) + 0.004 and p[1] + reach < TABLE_FRONT_Y - 0.003
+    front = v.geom_pos("drawer_handle")[1] + DESK.drawer_inner_from_handle
+    fingers_y = [p[1] + side * HAND.finger_span * closing[1] for side in (-1, 1)]
+    reach = HAND.half_length * abs(closing[1]) + HAND.half_width * abs(closing[0])
+    return min(fingers_y) > front + _finger_reach(closing, 1) + 0.004 and p[1] + reach < DESK.table_front_y - 0.003
 
 
 def _drawer_shift(m: Motion, block: str, yaw: float) -> np.ndarray:
@@ -236,18 +216,18 @@ def _drawer_shift(m: Motion, block: str, yaw: float) -> np.ndarray:
     v = m.view
     p = v.block_pos(block)[:2]
     c = _closing(yaw)
-    room = max(0.0, FINGER_GAP - _width_along(m, block, c) / 2)
-    front = v.geom_pos("drawer_handle")[1] + DRAWER_INNER_FROM_HANDLE + _finger_reach(c, 1) + 0.004
-    left = v.geom_box("drawer_side_l")[1][0] + FINGER_RADIUS + 0.003
-    right = v.geom_box("drawer_side_r")[0][0] - FINGER_RADIUS - 0.003
-    lo, hi = -room, room  # the shift t along c: each finger at p + (t +- FINGER_SPAN) c
+    room = max(0.0, HAND.finger_gap - _width_along(m, block, c) / 2)
+    front = v.geom_pos("drawer_handle")[1] + DESK.drawer_inner_from_handle + _finger_reach(c, 1) + 0.004
+    left = v.geom_box("drawer_side_l")[1][0] + HAND.finger_radius + 0.003
+    right = v.geom_box("drawer_side_r")[0][0] - HAND.finger_radius - 0.003
+    lo, hi = -room, room  # the shift t along c: each finger at p + (t +- HAND.finger_span) c
     for side in (-1.0, 1.0):
         for axis, bound, above in ((1, front, True), (0, left, True), (0, right, False)):
             k = c[axis]
             if abs(k) < 1e-6:
                 continue
-            # finger coordinate p[axis] + (t + side * FINGER_SPAN) * k against the bound
-            t_edge = (bound - p[axis]) / k - side * FINGER_SPAN
+            # finger coordinate p[axis] + (t + side * HAND.finger_span) * k against the bound
+            t_edge = (bound - p[axis]) / k - side * HAND.finger_span
             if (k > 0) == above:
                 lo = max(lo, t_edge)
             else:
@@ -259,8 +239,8 @@ def _drawer_shift(m: Motion, block: str, yaw: float) -> np.ndarray:
 def _clear_y(m: Motion, block: str, yaw: float) -> float:
     """The y in front of which a top-down grasp of ``block`` at TCP ``yaw`` keeps the hand
     off the cabinet and the door's handle."""
-    reach = HAND_HALF_LENGTH * abs(np.cos(yaw)) + HAND_HALF_WIDTH * abs(np.sin(yaw))
-    across = HAND_HALF_LENGTH * abs(np.sin(yaw)) + HAND_HALF_WIDTH * abs(np.cos(yaw))
+    reach = HAND.half_length * abs(np.cos(yaw)) + HAND.half_width * abs(np.sin(yaw))
+    across = HAND.half_length * abs(np.sin(yaw)) + HAND.half_width * abs(np.cos(yaw))
     x = m.view.block_pos(block)[0]
     return _cabinet_front(m, x - across, x + across) - reach
 
@@ -294,8 +274,8 @@ def _rake_room(m: Motion, block: str) -> bool:
     v = m.view
     p = v.block_pos(block)
     behind = p[1] + _half_extent(m, block, 1) + 0.028
-    front = _cabinet_front(m, p[0] - HAND_HALF_LENGTH, p[0] + HAND_HALF_LENGTH)
-    return front != HANDLE_FRONT_Y or behind + FINGER_HALF_WIDTH < front
+    front = _cabinet_front(m, p[0] - HAND.half_length, p[0] + HAND.half_length)
+    return front != HANDLE_FRONT_Y or behind + HAND.finger_half_width < front
 
 
 def _cabinet_grasp(m: Motion, block: str, turns: tuple[float, ...]) -> tuple[float, float] | None:
@@ -306,7 +286,7 @@ def _cabinet_grasp(m: Motion, block: str, turns: tuple[float, ...]) -> tuple[flo
         return None
     yaw = _along_x_yaw(m, turns)
     p = m.view.block_pos(block)
-    lean = _cabinet_lean(m, yaw, p[1], p[0] - HAND_HALF_LENGTH, p[0] + HAND_HALF_LENGTH)
+    lean = _cabinet_lean(m, yaw, p[1], p[0] - HAND.half_length, p[0] + HAND.half_length)
     return None if lean is None else (yaw, lean)
 
 
@@ -318,7 +298,7 @@ def _along_x_yaw(m: Motion, turns: tuple[float, ...] = (0.0,)) -> float:
                      key=lambda y: abs(y - yaw_now) + 100.0 * (_wrist_overrun(m, y, turns) > 0)))
 
 
-def rake_forward(m: Motion, block: str, to_y: float = RAKE_TO_Y, floor: float = TABLE_TOP,
+def rake_forward(m: Motion, block: str, to_y: float = RAKE_TO_Y, floor: float = DESK.table_z,
                  upright: bool = False) -> Actions:
     """Drag a block toward -y (away from the cabinet, or from under the desk edge in the
     drawer) with the closed fingertips tilted forward, reaching behind it while the hand
@@ -330,7 +310,7 @@ def rake_forward(m: Motion, block: str, to_y: float = RAKE_TO_Y, floor: float = 
     rot = tilted_down(np.pi / 2, RAKE_TILT)
     p = v.block_pos(block)
     behind = p[1] + _half_extent(m, block, 1) + 0.028  # the leaning finger clears the top edge
-    yield from m.move(m.jitter([p[0], behind - 0.03, floor + SAFE_Z - 0.04 - TABLE_TOP]), rot, max_steps=100, tol=0.01,
+    yield from m.move(m.jitter([p[0], behind - 0.03, floor + SAFE_Z - 0.04 - DESK.table_z]), rot, max_steps=100, tol=0.01,
                       until=_stalled(m))
     yield from m.move([p[0], behind, floor + RAKE_Z], rot, speed=m.config.fine_speed, max_steps=60, until=_stalled(m))
 
@@ -397,7 +377,7 @@ def _in_finger_way(m: Motion, block: str, yaw: float) -> str | None:
             continue
         o = v.block_pos(other)[:2]
         r = _footprint_radius(m, other)
-        if any(np.linalg.norm(g + side * FINGER_SPAN * closing - o) < r + FINGER_RADIUS for side in (-1, 1)):
+        if any(np.linalg.norm(g + side * HAND.finger_span * closing - o) < r + HAND.finger_radius for side in (-1, 1)):
             return other
     return None
 
@@ -414,14 +394,14 @@ def nudge_away(m: Motion, other: str, block: str, yaw: float) -> Actions:
     y_mid = (v.variant.table[2] + v.variant.table[3]) / 2
     if side < -0.01 or (abs(side) <= 0.01 and (o[1] + 0.05 * d[1] - y_mid) ** 2 > (o[1] - 0.05 * d[1] - y_mid) ** 2):
         d = -d
-    shift = float(np.clip(r + FINGER_RADIUS + 0.012 - abs(side), 0.03, 0.1))
+    shift = float(np.clip(r + HAND.finger_radius + 0.012 - abs(side), 0.03, 0.1))
     start = o[:2] - d * (r + 0.02)
     rot = top_down(float(np.arctan2(d[1], d[0])) + np.pi / 2)  # fingers side by side across d
     yield from m.grip(close=True)
     yield from m.move(m.jitter([start[0], start[1], SAFE_Z - 0.05]), rot, max_steps=100, tol=0.01)
-    yield from m.move([start[0], start[1], TABLE_TOP + 0.015], rot, speed=m.config.fine_speed, max_steps=50)
+    yield from m.move([start[0], start[1], DESK.table_z + 0.015], rot, speed=m.config.fine_speed, max_steps=50)
     goal = o[:2] + d * shift
-    yield from m.push([goal[0] - d[0] * (r + 0.01), goal[1] - d[1] * (r + 0.01), TABLE_TOP + 0.015], rot, max_steps=60)
+    yield from m.push([goal[0] - d[0] * (r + 0.01), goal[1] - d[1] * (r + 0.01), DESK.table_z + 0.015], rot, max_steps=60)
     yield from m.move(v.tcp_pos() + [0.0, 0.0, 0.1], rot, max_steps=30, tol=0.015)
     yield from m.grip(close=False)
 
@@ -440,7 +420,7 @@ def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0
         yaw, tilt, leaned = grasp_yaws(m, block, turns), lean, None
         on_table = _on_table(v.block_pos(block))
         if not hand_clear(m, block, yaw) and CABINET_NEAR_Y < v.block_pos(block)[1] < 0.0 \
-                and v.block_pos(block)[2] < TABLE_TOP + 0.1:
+                and v.block_pos(block)[2] < DESK.table_z + 0.1:
             # a stacked block cannot be raked, nor one the handle leaves no room behind
             leaned = None if on_table and rake and _rake_room(m, block) else _cabinet_grasp(m, block, turns)
             if leaned is not None:
@@ -488,9 +468,9 @@ def _slide_from_under_handle(m: Motion, block: str) -> Actions:
     lifted there, the fingers strike the bar and the block slips out."""
     v = m.view
     p, h = v.block_pos(block), v.geom_pos("slider_handle")
-    ext_x = _half_extent(m, block, 0) + FINGER_HALF_WIDTH
+    ext_x = _half_extent(m, block, 0) + HAND.finger_half_width
     out = p[1] + _half_extent(m, block, 1) - (HANDLE_FRONT_Y - 0.006)
-    if out > 0 and abs(p[0] - h[0]) < ext_x + HANDLE_HALF_WIDTH:
+    if out > 0 and abs(p[0] - h[0]) < ext_x + DESK.door_handle_half_width:
         yield from m.move(v.tcp_pos() + [0.0, -out, 0.002], None, speed=m.config.fine_speed, max_steps=30, tol=0.004)
 
 
@@ -524,7 +504,7 @@ def free_table_spot(m: Motion, block: str, near: np.ndarray, min_gap: float = 0.
                 best, best_d = q, d
     if best is None:
         best = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
-    return np.array([best[0], best[1], TABLE_TOP + v.block_half_size(block)[2]])
+    return np.array([best[0], best[1], DESK.table_z + v.block_half_size(block)[2]])
 
 
 def set_down(m: Motion) -> Actions:
@@ -533,7 +513,7 @@ def set_down(m: Motion) -> Actions:
     if block is None:
         if m.gripper < 0:
             p = m.view.tcp_pos()
-            if p[1] < CABINET_FRONT_Y and p[2] < TABLE_TOP + 0.05:
+            if p[1] < CABINET_FRONT_Y and p[2] < DESK.table_z + 0.05:
                 # up a little first: fingers opening low beside a block (one just pushed)
                 # would shove it
                 yield from m.move(p + [0.0, 0.0, 0.04], max_steps=20, tol=0.01)
@@ -559,7 +539,7 @@ def lift(m: Motion, block: str, where: str) -> Actions:
         if where == "drawer" and _across_y_near_edge(m, block):
             # the hand, taking it across its short side, would reach under the desk edge: drag
             # it toward the drawer's front first
-            yield from rake_forward(m, block, to_y=DRAWER_CLEAR_Y, floor=DRAWER_FLOOR_Z)
+            yield from rake_forward(m, block, to_y=DRAWER_CLEAR_Y, floor=DESK.drawer_floor_z)
             yield from m.lift_clear()
         # a block that fell in right behind the drawer front lies under the desk edge: reach
         # it with the hand leaning back toward the robot
@@ -603,7 +583,7 @@ def _compartment_grasp_hand(m: Motion, yaw: float, tcp: np.ndarray) -> np.ndarra
 def _low(z: np.ndarray) -> np.ndarray:
     """Which of the hand's corners at heights ``z`` are low enough to strike the cabinet's
     walls and top plate (the rest pass over them)."""
-    return z < CABINET_TOP[1] + 0.01
+    return z < DESK.cabinet_top[1] + 0.01
 
 
 def _off_cabinet(m: Motion, rot: np.ndarray, tcp: np.ndarray) -> bool:
@@ -620,7 +600,7 @@ def _off_cabinet(m: Motion, rot: np.ndarray, tcp: np.ndarray) -> bool:
 
 def _hand_corners(rot: np.ndarray) -> np.ndarray:
     """World offsets from the TCP of the corners of the hand body and the wrist above it."""
-    return np.vstack([_box_corners(box, rot) for box in (HAND_BOX, WRIST_BOX)])
+    return np.vstack([_box_corners(box, rot) for box in (HAND.body, HAND.wrist)])
 
 
 def _box_corners(box: tuple[np.ndarray, np.ndarray], rot: np.ndarray) -> np.ndarray:
@@ -632,7 +612,7 @@ def _box_corners(box: tuple[np.ndarray, np.ndarray], rot: np.ndarray) -> np.ndar
 def _hand_fit(m: Motion) -> tuple[float, float]:
     """The x range over which a hand closing along x fits the open compartment."""
     lo, hi = _open_span(m)
-    return lo + HAND_HALF_LENGTH + FIT_MARGIN, hi - HAND_HALF_LENGTH - FIT_MARGIN
+    return lo + HAND.half_length + HAND.fit_margin, hi - HAND.half_length - HAND.fit_margin
 
 
 def _footprint_points(m: Motion, block: str, across: int = 41) -> tuple[np.ndarray, np.ndarray]:
@@ -667,10 +647,10 @@ def _front_blocked(m: Motion, block: str, x: float) -> bool:
     v = m.view
     for other in BLOCKS:
         o = v.block_pos(other)
-        if other == block or not _on_table(o) or o[1] > SHELF_FRONT_Y:
+        if other == block or not _on_table(o) or o[1] > DESK.shelf_front_y:
             continue
-        r = _footprint_radius(m, other) + FINGER_RADIUS
-        if o[1] + r > COMPARTMENT_FRONT_Y and any(abs(o[0] - (x + side * FINGER_SPAN)) < r for side in (-1, 1)):
+        r = _footprint_radius(m, other) + HAND.finger_radius
+        if o[1] + r > COMPARTMENT_FRONT_Y and any(abs(o[0] - (x + side * HAND.finger_span)) < r for side in (-1, 1)):
             return True
     return False
 
@@ -679,7 +659,7 @@ def _straddled(m: Motion, block: str) -> bool:
     """Whether the open fingers of a hand closing along x that fits the open compartment
     straddle the block."""
     gap = abs(_compartment_grasp_x(m, block) - m.view.block_pos(block)[0])
-    return gap < max(0.003, FINGER_GAP - _half_extent(m, block, 0))
+    return gap < max(0.003, HAND.finger_gap - _half_extent(m, block, 0))
 
 
 def _reach_in(m: Motion, x: float, y: float, rot: np.ndarray, exact: bool = False, reach: bool = True) -> Actions:
@@ -713,7 +693,7 @@ def centre_in_compartment(m: Motion, block: str) -> Actions:
             rooms.append((float(y), side, sign * (side - wall)))
     q, travel = v.joint(SLIDER), v.variant.slider_travel
     door_side = sign < 0 if q < travel / 2 else sign > 0  # the wall pushed from is the door's edge
-    z = SHELF_TOP + 0.022
+    z = DESK.table_z + 0.022
     best = None  # the least lean (and its half turn) that keeps the hand and wrist off the back
     # wall, the cabinet top and the door's top edge, pushing nearest the block's middle
     for lean, yaw in product(HAND_LEANS, (0.0, np.pi)):
@@ -721,7 +701,7 @@ def centre_in_compartment(m: Motion, block: str) -> Actions:
         off = _hand_corners(rot)
         low = _low(off[:, 2] + z)
         for y, side, room in rooms:
-            in_front = y + off[:, 1] < SHELF_FRONT_Y + 0.01
+            in_front = y + off[:, 1] < DESK.shelf_front_y + 0.01
             if room > PUSH_ROOM and (y + off[low, 1]).max() < COMPARTMENT_BACK_Y \
                     and not (door_side and (low & in_front).any()):
                 best = (y, side, rot)
@@ -731,7 +711,7 @@ def centre_in_compartment(m: Motion, block: str) -> Actions:
     else:
         return  # no room for the fingertips beside it: grasp it where it is
     y, side, rot = best
-    x = side - sign * (FINGER_HALF_WIDTH + 0.003)
+    x = side - sign * (HAND.finger_half_width + 0.003)
     mid = (fit_lo + fit_hi) / 2
     goal = min(fit_lo + 0.01, mid) if sign > 0 else max(fit_hi - 0.01, mid)
     yield from m.grip(close=True)
@@ -771,15 +751,15 @@ def _slanted_compartment_grasp(m: Motion, block: str) -> tuple[np.ndarray, np.nd
     toward_robot = -closing if closing[1] > 0 else closing
     # where the closing fingers meet the block: they close along the tilted axis, so the
     # upper one comes down as they close, and meets the block's far face nearer the middle
-    meet = _width_along(m, block, closing[:2]) / 2 + FINGER_SPAN - FINGER_GAP
+    meet = _width_along(m, block, closing[:2]) / 2 + HAND.finger_span - HAND.finger_gap
     # far out the motion leans the hand on (lean_out): the pinch then tilts further; where the
     # arm reaches the pose without that lean, it is steered to it as it is
     hands = [(lean_out(tilted_down(yaw, lean), p), True) for lean in SLANTED_LEANS]
     if reach_lean(p)[0] > 0.0:
         hands += [(tilted_down(yaw, lean), False) for lean in SLANTED_LEANS]
     for (rot, reach), shift in product(hands, (0.0, 0.008, 0.015)):
-        tips = np.array([rot @ [0.0, side * FINGER_SPAN, 0.006] for side in (-1, 1)])  # open fingertips
-        z = SHELF_TOP + 0.003 - tips[:, 2].min()  # the lower fingertip just above the floor
+        tips = np.array([rot @ [0.0, side * HAND.finger_span, 0.006] for side in (-1, 1)])  # open fingertips
+        z = DESK.table_z + 0.003 - tips[:, 2].min()  # the lower fingertip just above the floor
         upper = max(float((rot @ [0.0, side * meet, 0.006])[2]) for side in (-1, 1))
         if z + upper > p[2] + half_z - 0.004:
             continue  # the upper fingertip would close over the block
@@ -808,11 +788,11 @@ def _open_finger_on(m: Motion, block: str, rot: np.ndarray, tcp: np.ndarray) -> 
     c, s = np.cos(yaw), np.sin(yaw)
     grid = np.linspace(-1.0, 1.0, 5)
     for side in (-1, 1):
-        tip = tcp + rot @ [0.0, side * FINGER_SPAN, 0.006]
+        tip = tcp + rot @ [0.0, side * HAND.finger_span, 0.006]
         if tip[2] > p[2] + hz:
             continue
-        # the finger's footprint: FINGER_HALF_THICKNESS along the closing axis, FINGER_HALF_WIDTH across
-        pts = np.array([tip + rot @ [a * FINGER_HALF_WIDTH, b * FINGER_HALF_THICKNESS, 0.0]
+        # the finger's footprint: HAND.finger_half_thickness along the closing axis, HAND.finger_half_width across
+        pts = np.array([tip + rot @ [a * HAND.finger_half_width, b * HAND.finger_half_thickness, 0.0]
                         for a in grid for b in grid])[:, :2] - p[:2]
         local = pts @ np.array([[c, -s], [s, c]])
         if ((np.abs(local[:, 0]) < hx) & (np.abs(local[:, 1]) < hy)).any():
@@ -857,9 +837,9 @@ def _deep_rake_pose(m: Motion, block: str, anywhere: bool = False) -> tuple[np.n
     zs = (top + DRAG_OUT_Z, top + DEEP_RAKE_Z) if anywhere else (top + DEEP_RAKE_Z,)
     for z, lean, yaw in product(zs, DEEP_RAKE_LEANS, (0.0, np.pi)):
         rot = tilted_down(yaw, lean)
-        hand, tips = _hand_corners(rot), np.vstack([_box_corners(box, rot) for box in CLOSED_TIPS])
+        hand, tips = _hand_corners(rot), np.vstack([_box_corners(box, rot) for box in (HAND.closed_tips, HAND.closed_fingers)])
         below = z + tips[:, 2] < top - 0.004  # the fingertips' part that reaches down past its top
-        sides = z + hand[:, 2] < CABINET_TOP[0] + 0.01  # below the side walls' top
+        sides = z + hand[:, 2] < DESK.cabinet_top[0] + 0.01  # below the side walls' top
         x_lo, x_hi = lo + 0.004 - hand[sides, 0].min(), hi - 0.004 - hand[sides, 0].max()
         if x_lo > x_hi:
             continue
@@ -868,13 +848,13 @@ def _deep_rake_pose(m: Motion, block: str, anywhere: bool = False) -> tuple[np.n
             back = _back_edge(m, block, x) if anywhere else whole
             if not x_lo <= x <= x_hi or back is None:
                 continue
-            y = min(back + 0.004 - tips[below, 1].min(), COMPARTMENT_BACK_WALL_Y - 0.004 - tips[:, 1].max())
+            y = min(back + 0.004 - tips[below, 1].min(), DESK.compartment_back_wall_y - 0.004 - tips[:, 1].max())
             if y + tips[below, 1].min() < back:
                 continue  # no room for the fingertips behind it: they would come down on its top
-            if not anywhere and min(span[1], x + FINGER_HALF_WIDTH) - max(span[0], x - FINGER_HALF_WIDTH) < 0.006:
+            if not anywhere and min(span[1], x + HAND.finger_half_width) - max(span[0], x - HAND.finger_half_width) < 0.006:
                 continue  # the fingertips would miss the block's back
             tcp = np.array([x, y, z])
-            if (z + hand[:, 2]).min() > SHELF_TOP + 0.003 and _off_cabinet(m, rot, tcp) \
+            if (z + hand[:, 2]).min() > DESK.table_z + 0.003 and _off_cabinet(m, rot, tcp) \
                     and _off_cabinet(m, rot, tcp + [0.0, 0.0, 0.04]) \
                     and (not anywhere or (_within_reach(m, rot, tcp)
                                           and _within_reach(m, rot, np.array([x, COMPARTMENT_FRONT_Y, SAFE_Z])))):
@@ -882,7 +862,7 @@ def _deep_rake_pose(m: Motion, block: str, anywhere: bool = False) -> tuple[np.n
     return None
 
 
-def _back_edge(m: Motion, block: str, x: float, half_width: float = FINGER_HALF_WIDTH) -> float | None:
+def _back_edge(m: Motion, block: str, x: float, half_width: float = HAND.finger_half_width) -> float | None:
     """The largest y of the block's footprint within ``half_width`` of ``x`` along x (None: none there)."""
     px, py = _footprint_points(m, block, across=21)
     on = np.abs(px - x) < half_width
@@ -948,7 +928,7 @@ def _drag_out_and_pick(m: Motion, block: str) -> Generator[np.ndarray, None, boo
             return False
         y0 = v.block_pos(block)[1]
         yield from drag_out_of_compartment(m, block, *pose)
-        if v.block_pos(block)[1] < SHELF_FRONT_Y:
+        if v.block_pos(block)[1] < DESK.shelf_front_y:
             # out in front of the cabinet: a leaning grasp there is quicker than a rake
             yield from pick(m, block, lift=0.1, rake=False)
             return True
@@ -1026,7 +1006,7 @@ def pick_from_compartment(m: Motion, block: str) -> Actions:
     p = v.block_pos(block)
     # slowly past a block that fits between the fingers, so that the hand does not drift
     # into it; a wider one is squared up by the fingers' push
-    fits = _half_extent(m, block, 0) < FINGER_GAP
+    fits = _half_extent(m, block, 0) < HAND.finger_gap
     yield from m.move([x, p[1], z], rot, speed=m.config.fine_speed * (0.5 if fits else 1.0), max_steps=80)
     yield from m.grip(close=True)
     p = v.tcp_pos()
@@ -1095,10 +1075,10 @@ def push(m: Motion, block: str, sign: int) -> Actions:
     span = sorted((back, back + sign * 0.16))
     k = _button_slope(m, block, sign)  # the push line's dy per unit of x travel (past the button)
     # the lean for the push line's end nearest the cabinet (a slanted one runs toward it)
-    lean = _cabinet_lean(m, 1.5, max(p[1], p[1] + k * 0.16), span[0] - HAND_HALF_LENGTH, span[1] + HAND_HALF_LENGTH)
+    lean = _cabinet_lean(m, 1.5, max(p[1], p[1] + k * 0.16), span[0] - HAND.half_length, span[1] + HAND.half_length)
     lean = HAND_LEANS[-1] if lean is None else lean
     rot = tilted_down(1.5, lean) if lean else top_down(1.5)
-    z = TABLE_TOP + 0.015
+    z = DESK.table_z + 0.015
     ahead = np.array([sign, k]) / np.hypot(1.0, k)
     yield from m.move(m.jitter([back, p[1], SAFE_Z - 0.05]), rot, max_steps=100, tol=0.01)
     yield from m.move([back, p[1], z], rot, speed=m.config.fine_speed, max_steps=50)
@@ -1111,7 +1091,7 @@ def push(m: Motion, block: str, sign: int) -> Actions:
     # room to the desk's side edge that the block's middle may travel and stay on it: with
     # little to spare past the mark a flick slides it off, so it is pushed on steadily (with
     # none, it goes over the edge either way and the flick at least carries it past the mark)
-    room = TABLE_HALF_X - EDGE_KEEP - sign * start_x
+    room = DESK.table_half_x - EDGE_KEEP - sign * start_x
     steady = PUSH_MIN_DX < room < PUSH_MIN_DX + FLICK_EDGE_ROOM
     for attempt in range(0 if steady else FLICK_TRIES):
         if moved() > PUSH_MIN_DX or moved() < FLICK_FROM - 0.01:  # done, or lost (planned afresh)
@@ -1154,13 +1134,13 @@ def _button_slope(m: Motion, block: str, sign: int) -> float:
     v = m.view
     p, b = v.block_pos(block), v.geom_pos("button_cap")
     hx, hy = _half_extent(m, block, 0), _half_extent(m, block, 1)
-    clear = BUTTON_RADIUS + hy + 0.008
-    ahead = sign * (b[0] - p[0]) - hx - BUTTON_RADIUS  # x travel before it meets the cap
+    clear = DESK.button_radius + hy + 0.008
+    ahead = sign * (b[0] - p[0]) - hx - DESK.button_radius  # x travel before it meets the cap
     left = PUSH_MIN_DX - sign * (p[0] - m.start_blocks[block][0])  # to the task's mark (a retry has gone some way)
     if not 0.0 < ahead < left - PUSH_SHORT or abs(p[1] - b[1]) >= clear:
         return 0.0  # the cap is behind it, (nearly) beyond the task's mark, or to one side
     below = b[1] - clear
-    goal = below if p[1] < b[1] and below > TABLE_FRONT_Y + hy + 0.01 else b[1] + clear
+    goal = below if p[1] < b[1] and below > DESK.table_front_y + hy + 0.01 else b[1] + clear
     return float(np.clip((goal - p[1]) / max(PUSH_SLOPE_RUN, ahead), -PUSH_SLOPE_MAX, PUSH_SLOPE_MAX))
 
 
@@ -1201,11 +1181,11 @@ def place(m: Motion, where: str) -> Actions:
     half_z = v.block_half_size(block)[2]
     if where == "slider":
         yield from m.lift_clear()
-        if _open_span(m)[1] - _open_span(m)[0] < HAND_FIT:
+        if _open_span(m)[1] - _open_span(m)[0] < HAND.fit:
             # the door is in the way: nudge it home by its handle with the full hand; failing
             # that, put the block down, push the door and take the block again
             yield from nudge_door_holding(m)
-        if _open_span(m)[1] - _open_span(m)[0] < HAND_FIT:
+        if _open_span(m)[1] - _open_span(m)[0] < HAND.fit:
             yield from set_down(m)
             yield from clear_compartment(m)
             yield from pick(m, block, lift=0.1)
@@ -1215,14 +1195,14 @@ def place(m: Motion, where: str) -> Actions:
         if v.held_block() != block:
             return  # it slipped out on the way (a retry picks it up again)
         lo, hi = _open_span(m)
-        x = float(np.clip(v.variant.slider_slots[side][0], lo + HAND_FIT / 2, hi - HAND_FIT / 2))
+        x = float(np.clip(v.variant.slider_slots[side][0], lo + HAND.fit / 2, hi - HAND.fit / 2))
         y = 0.075
-        rot = compartment_hand(np.pi / 2, np.array([x, y, SHELF_TOP]))
+        rot = compartment_hand(np.pi / 2, np.array([x, y, DESK.table_z]))
         occupant = _compartment_occupant(m, block, x)
         if occupant is not None:  # set it down in front of the block already there, wholly on
             # the compartment's floor, shoving that block back where the room in front is short
             o = v.block_pos(occupant)
-            y = max(SHELF_FRONT_Y + _half_extent(m, block, 1) + 0.004,
+            y = max(DESK.shelf_front_y + _half_extent(m, block, 1) + 0.004,
                     o[1] - _half_extent(m, occupant, 1) - 0.008 - v.block_half_size(block)[0])
         yield from m.lift_clear()
         # line up in front of the compartment first: on the way the held block would drag the
@@ -1232,10 +1212,10 @@ def place(m: Motion, where: str) -> Actions:
         if v.held_block() != block:
             return
         yield from m.move([x, PLACE_DESCENT_Y, PLACE_CARRY_Z], rot, max_steps=40, tol=0.01)
-        yield from m.move([x, PLACE_DESCENT_Y, SHELF_TOP + half_z + 0.03], rot, max_steps=60, tol=0.01)
-        yield from m.move(m.jitter([x, y, SHELF_TOP + half_z + 0.03], contact=True), rot, speed=m.config.fine_speed,
+        yield from m.move([x, PLACE_DESCENT_Y, DESK.table_z + half_z + 0.03], rot, max_steps=60, tol=0.01)
+        yield from m.move(m.jitter([x, y, DESK.table_z + half_z + 0.03], contact=True), rot, speed=m.config.fine_speed,
                           max_steps=80)  # slowly: a fast arm drifts sideways into the walls
-        yield from m.move([x, y, SHELF_TOP + half_z + 0.006], rot, speed=m.config.fine_speed, max_steps=40)
+        yield from m.move([x, y, DESK.table_z + half_z + 0.006], rot, speed=m.config.fine_speed, max_steps=40)
         yield from m.grip(close=False)
         p = v.tcp_pos()
         yield from m.move([p[0], -0.05, p[2] + 0.01], max_steps=60, tol=0.01)
@@ -1244,14 +1224,14 @@ def place(m: Motion, where: str) -> Actions:
         handle_y = v.geom_pos("drawer_handle")[1]
         # the drawer's open span runs from its front wall's inner face to the work surface's
         # front edge; a drawer opened just past open_drawer's 0.12 m leaves about 10 cm
-        front = handle_y + DRAWER_INNER_FROM_HANDLE
-        y = min(handle_y + 0.11, (front + TABLE_FRONT_Y) / 2)
+        front = handle_y + DESK.drawer_inner_from_handle
+        y = min(handle_y + 0.11, (front + DESK.table_front_y) / 2)
         # in a narrow span the hand must lie along x, or its body catches the surface's edge
-        rot = top_down(np.pi / 2) if TABLE_FRONT_Y - front < DRAWER_NARROW else None
+        rot = top_down(np.pi / 2) if DESK.table_front_y - front < DRAWER_NARROW else None
         yield from m.lift_clear()
         # over the drawer at carrying height first: a slanting descent clips that edge
         yield from m.move([x, y, v.tcp_pos()[2]], rot, max_steps=80, tol=0.015)
-        yield from release_at(m, np.array([x, y, DRAWER_FLOOR_Z + half_z + 0.03]), rot)
+        yield from release_at(m, np.array([x, y, DESK.drawer_floor_z + half_z + 0.03]), rot)
 
 
 def _compartment_occupant(m: Motion, held: str, x: float) -> str | None:
@@ -1259,7 +1239,7 @@ def _compartment_occupant(m: Motion, held: str, x: float) -> str | None:
     v = m.view
     for b in BLOCKS:
         p = v.block_pos(b)
-        if b != held and abs(p[0] - x) < v.variant.slider_travel / 2 and p[1] > SHELF_FRONT_Y and p[2] < 0.56:
+        if b != held and abs(p[0] - x) < v.variant.slider_travel / 2 and p[1] > DESK.shelf_front_y and p[2] < 0.56:
             return b
     return None
 
@@ -1288,7 +1268,7 @@ def stack(m: Motion) -> Actions:
         # close in front of the cabinet a top-down hand strikes the door or its handle: one
         # closing along x, leaning toward +y as far as keeps it off them (as a grasp there)
         yaw = _along_x_yaw(m)
-        lean = _cabinet_lean(m, yaw, p[1], p[0] - HAND_HALF_LENGTH, p[0] + HAND_HALF_LENGTH)
+        lean = _cabinet_lean(m, yaw, p[1], p[0] - HAND.half_length, p[0] + HAND.half_length)
         rot = tilted_down(yaw, HAND_LEANS[-1] if lean is None else lean)
         off[1] -= STACK_LEAN_SHIFT
     yield from release_at(m, np.array([p[0] + off[0], p[1] + off[1], top + 0.006]), rot)
@@ -1324,7 +1304,7 @@ def push_into_drawer(m: Motion) -> Actions:
     goal = float(np.clip(p[0], lo + 0.03, hi - 0.03))  # over the drawer
     sign = 1 if goal > p[0] else -1
     back = p[0] - sign * (_half_extent(m, block, 0) + 0.03)
-    on_button = np.linalg.norm(v.geom_pos("button_cap")[:2] - [back, p[1]]) < BUTTON_RADIUS + FINGER_RADIUS + 0.01
+    on_button = np.linalg.norm(v.geom_pos("button_cap")[:2] - [back, p[1]]) < DESK.button_radius + HAND.finger_radius + 0.01
     handle_bound = not _rake_room(m, block) and _cabinet_grasp(m, block, (0.0,)) is not None
     if (goal != p[0] and (on_button or abs(goal - p[0]) > SLIDE_MAX)) or handle_bound:
         # the fingers would come down on the button beside it, a long push would let it stray
@@ -1338,21 +1318,21 @@ def push_into_drawer(m: Motion) -> Actions:
         yield from m.grip(close=True)
     elif goal != p[0]:  # slide it sideways over the drawer
         yield from m.move([back, p[1], SAFE_Z - 0.05], top_down(1.5), max_steps=100, tol=0.01)
-        yield from m.move([back, p[1], TABLE_TOP + 0.015], top_down(1.5), speed=m.config.fine_speed, max_steps=50)
-        yield from m.push([goal - sign * (_half_extent(m, block, 0) + 0.01), p[1], TABLE_TOP + 0.015], top_down(1.5),
+        yield from m.move([back, p[1], DESK.table_z + 0.015], top_down(1.5), speed=m.config.fine_speed, max_steps=50)
+        yield from m.push([goal - sign * (_half_extent(m, block, 0) + 0.01), p[1], DESK.table_z + 0.015], top_down(1.5),
                           max_steps=80)
         yield from m.move(v.tcp_pos() + [-sign * 0.02, 0.0, 0.12], max_steps=30, tol=0.015)
     p = v.block_pos(block)
     behind = p[1] + _half_extent(m, block, 1) + 0.03
-    if behind + HAND_HALF_WIDTH > CABINET_FRONT_Y - 0.04:
+    if behind + HAND.half_width > CABINET_FRONT_Y - 0.04:
         # a hand held straight behind a block at the back of the desk would strike the door
         # and its handle: rake it with the fingertips leaning in behind it instead
-        yield from rake_forward(m, block, to_y=TABLE_FRONT_Y - 0.03)
+        yield from rake_forward(m, block, to_y=DESK.table_front_y - 0.03)
         return
     yield from m.move([p[0], behind, SAFE_Z - 0.05], rot, max_steps=100, tol=0.01)
-    yield from m.move([p[0], behind, TABLE_TOP + 0.015], rot, speed=m.config.fine_speed, max_steps=50)
-    yield from m.push([p[0], TABLE_FRONT_Y - 0.05, TABLE_TOP + 0.015], rot, max_steps=80,
-                      until=lambda: v.block_pos(block)[1] < TABLE_FRONT_Y - 0.03)
+    yield from m.move([p[0], behind, DESK.table_z + 0.015], rot, speed=m.config.fine_speed, max_steps=50)
+    yield from m.push([p[0], DESK.table_front_y - 0.05, DESK.table_z + 0.015], rot, max_steps=80,
+                      until=lambda: v.block_pos(block)[1] < DESK.table_front_y - 0.03)
     yield from m.move(v.tcp_pos() + [0.0, 0.03, 0.12], rot, max_steps=30, tol=0.015)
 
 
@@ -1398,9 +1378,9 @@ def nudge_door_holding(m: Motion) -> Actions:
     sign = 1 if q >= travel / 2 else -1  # +1: the door goes on toward -x
     closing = np.abs(_closing(float(v.target_euler()[2])))  # |closing axis| along x and y
     finger = v.gripper_width() / 2 + 0.01  # the outer face of a finger from the middle
-    reach = [max(_half_extent(m, block, a), finger * closing[a] + FINGER_HALF_WIDTH * closing[1 - a]) for a in (0, 1)]
+    reach = [max(_half_extent(m, block, a), finger * closing[a] + HAND.finger_half_width * closing[1 - a]) for a in (0, 1)]
     h = v.geom_pos("slider_handle")
-    x = h[0] + sign * (HANDLE_HALF_WIDTH + reach[0] + 0.004)  # beside the handle, on the side it is pushed from
+    x = h[0] + sign * (DESK.door_handle_half_width + reach[0] + 0.004)  # beside the handle, on the side it is pushed from
     y = min(h[1], CABINET_FRONT_Y - 0.006 - reach[1])  # the hand's front clear of the door's face
     yield from m.move([v.tcp_pos()[0], v.tcp_pos()[1], HOLDING_CLEAR_Z], None, max_steps=40, tol=0.015)
     yield from m.move(m.jitter([x + sign * 0.02, y, HOLDING_CLEAR_Z]), None, max_steps=100, tol=0.01)

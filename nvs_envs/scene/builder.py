@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from nvs_envs.errors import AssetError
+from nvs_envs.scene.geometry import DESK
 from nvs_envs.scene.robot import RobotSpec, panda_spec
 from nvs_envs.scene.variants import BLOCKS, SceneVariant, get_scene
 
@@ -29,12 +30,6 @@ STATIC_CAMERA = {
     "up": (0.4041, 0.2263, 0.8863),
 }
 
-TABLE_Z = 0.44
-TABLE_FRONT_Y = -0.18  # the work surface's front edge (the drawer opens out below it)
-TABLE_HALF_X = 0.44  # the work surface's side edges lie at x = -+ this
-CABINET_TOP = (0.612, 0.628)
-COMPARTMENT_BACK_WALL_Y = 0.16  # the compartments' back wall's front face
-DIVIDER_HALF = 0.005  # half the wall between the two compartments
 
 
 def _box(body: mujoco.MjsBody, name: str, lo: tuple[float, float, float], hi: tuple[float, float, float]) -> None:
@@ -48,36 +43,37 @@ def _box(body: mujoco.MjsBody, name: str, lo: tuple[float, float, float], hi: tu
 
 def _static_desk(desk: mujoco.MjsBody, v: SceneVariant) -> None:
     """Work surface, shelf, cabinet and frame boxes for variant ``v``."""
-    z0, z1 = 0.40, TABLE_Z
-    _box(desk, "table_top", (-TABLE_HALF_X, TABLE_FRONT_Y, z0), (TABLE_HALF_X, 0.02, z1))
+    d = DESK
+    z0, z1, hx = d.table_bottom_z, d.table_z, d.table_half_x
+    front, back, wall, plate = d.shelf_front_y, d.cabinet_back_y, d.compartment_back_wall_y, d.top_plate_front_y
+    _box(desk, "table_top", (-hx, d.table_front_y, z0), (hx, front, z1))
     sx = v.shelf_x
-    _box(desk, "shelf_plank", (sx - 0.26, 0.02, 0.42), (sx + 0.26, 0.16, z1))
-    _box(desk, "cabinet_under_shelf", (sx - 0.26, 0.02, z0), (sx + 0.26, 0.16, 0.42))
-    _box(desk, "cabinet_back_l", (-TABLE_HALF_X, 0.02, z0), (sx - 0.26, 0.18, z1))
-    _box(desk, "cabinet_back_r", (sx + 0.26, 0.02, z0), (TABLE_HALF_X, 0.18, z1))
-    _box(desk, "cabinet_back_strip", (sx - 0.26, 0.16, z0), (sx + 0.26, 0.18, z1))
+    _box(desk, "shelf_plank", (sx - 0.26, front, 0.42), (sx + 0.26, wall, z1))
+    _box(desk, "cabinet_under_shelf", (sx - 0.26, front, z0), (sx + 0.26, wall, 0.42))
+    _box(desk, "cabinet_back_l", (-hx, front, z0), (sx - 0.26, back, z1))
+    _box(desk, "cabinet_back_r", (sx + 0.26, front, z0), (hx, back, z1))
+    _box(desk, "cabinet_back_strip", (sx - 0.26, wall, z0), (sx + 0.26, back, z1))
     # compartments: left [x0 - travel, x0], right [x0, x0 + travel]
     x0, t = v.slider_x, v.slider_travel
-    top = CABINET_TOP[0]
-    _box(desk, "cabinet_wall_l", (x0 - t - 0.02, 0.02, z1), (x0 - t, 0.18, top))
-    _box(desk, "cabinet_wall_r", (x0 + t, 0.02, z1), (x0 + t + 0.02, 0.18, top))
-    _box(desk, "cabinet_divider", (x0 - DIVIDER_HALF, 0.03, z1), (x0 + DIVIDER_HALF, 0.18, top))
-    _box(desk, "cabinet_wall_back", (x0 - t, COMPARTMENT_BACK_WALL_Y, z1), (x0 + t, 0.18, top))
-    # The top plate is shallow over the compartments so that a hand can reach in from above.
-    _box(desk, "cabinet_top", (x0 - t - 0.02, 0.15, top), (x0 + t + 0.02, 0.18, CABINET_TOP[1]))
-    _box(desk, "cabinet_top_l", (-TABLE_HALF_X, 0.11, top), (x0 - t - 0.02, 0.18, CABINET_TOP[1]))
-    _box(desk, "cabinet_top_r", (x0 + t + 0.02, 0.11, top), (TABLE_HALF_X, 0.18, CABINET_TOP[1]))
-    _box(desk, "cabinet_post_l", (-TABLE_HALF_X, 0.11, z1), (-0.42, 0.18, top))
-    _box(desk, "cabinet_post_r", (0.42, 0.11, z1), (TABLE_HALF_X, 0.18, top))
+    top, roof = d.cabinet_top
+    _box(desk, "cabinet_wall_l", (x0 - t - 0.02, front, z1), (x0 - t, back, top))
+    _box(desk, "cabinet_wall_r", (x0 + t, front, z1), (x0 + t + 0.02, back, top))
+    _box(desk, "cabinet_divider", (x0 - d.divider_half, 0.03, z1), (x0 + d.divider_half, back, top))
+    _box(desk, "cabinet_wall_back", (x0 - t, wall, z1), (x0 + t, back, top))
+    _box(desk, "cabinet_top", (x0 - t - 0.02, plate, top), (x0 + t + 0.02, back, roof))
+    _box(desk, "cabinet_top_l", (-hx, 0.11, top), (x0 - t - 0.02, back, roof))
+    _box(desk, "cabinet_top_r", (x0 + t + 0.02, 0.11, top), (hx, back, roof))
+    _box(desk, "cabinet_post_l", (-hx, 0.11, z1), (-0.42, back, top))
+    _box(desk, "cabinet_post_r", (0.42, 0.11, z1), (hx, back, top))
     for i, (lx, ly) in enumerate([(-0.42, -0.16), (0.42, -0.16), (-0.42, 0.16), (0.42, 0.16)]):
         _box(desk, f"desk_leg{i}", (lx - 0.02, ly - 0.02, 0.0), (lx + 0.02, ly + 0.02, z0))
     dx = v.drawer_x
-    _box(desk, "desk_drawer_floor", (dx - 0.234, -0.17, 0.255), (dx + 0.234, 0.18, 0.265))
-    _box(desk, "desk_drawer_side_l", (dx - 0.234, -0.17, 0.255), (dx - 0.222, 0.18, z0))
-    _box(desk, "desk_drawer_side_r", (dx + 0.222, -0.17, 0.255), (dx + 0.234, 0.18, z0))
-    _box(desk, "desk_drawer_back", (dx - 0.234, 0.17, 0.255), (dx + 0.234, 0.18, z0))
-    _box(desk, "desk_apron_l", (-TABLE_HALF_X, TABLE_FRONT_Y, 0.30), (dx - 0.234, -0.16, z0))
-    _box(desk, "desk_apron_r", (dx + 0.234, TABLE_FRONT_Y, 0.30), (TABLE_HALF_X, -0.16, z0))
+    _box(desk, "desk_drawer_floor", (dx - 0.234, -0.17, 0.255), (dx + 0.234, back, 0.265))
+    _box(desk, "desk_drawer_side_l", (dx - 0.234, -0.17, 0.255), (dx - 0.222, back, z0))
+    _box(desk, "desk_drawer_side_r", (dx + 0.222, -0.17, 0.255), (dx + 0.234, back, z0))
+    _box(desk, "desk_drawer_back", (dx - 0.234, 0.17, 0.255), (dx + 0.234, back, z0))
+    _box(desk, "desk_apron_l", (-hx, d.table_front_y, 0.30), (dx - 0.234, -0.16, z0))
+    _box(desk, "desk_apron_r", (dx + 0.234, d.table_front_y, 0.30), (hx, -0.16, z0))
 
 
 _BOX_FACES = [  # (normal axis, sign) of the six faces

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from nvs_envs.scene.geometry import HAND
+
 BLOCKS: tuple[str, ...] = ("red_block", "blue_block", "pink_block")
 
 #: Full box sizes (x, y, z) in metres.
@@ -67,7 +69,7 @@ class SceneVariant:
         (a compartment wider than the hand by less than D's leaves a smaller offset), so that
         a top-down grasp fits in every scene.
         """
-        room = (self.slider_travel - HAND_LENGTH) / (SCENE_D_TRAVEL - HAND_LENGTH)
+        room = (self.slider_travel - HAND.length) / (SCENE_D_TRAVEL - HAND.length)
         half = self.slider_travel / 2
         return {
             "slider_left": (round(self.slider_x - half - 0.0009 * room, 4), 0.0924),
@@ -75,7 +77,6 @@ class SceneVariant:
         }
 
 
-HAND_LENGTH = 0.22  # the Panda hand along its closing axis, with a little clearance
 SCENE_D_TRAVEL = 0.28
 _Y_SPAWN_TABLE = (-0.15, -0.03)
 _Y_SPAWN_SLIDER = (0.05, 0.12)

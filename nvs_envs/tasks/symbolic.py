@@ -15,7 +15,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from nvs_envs.scene.builder import TABLE_Z
+from nvs_envs.scene.geometry import DESK
 from nvs_envs.scene.variants import BLOCKS, SceneVariant, get_scene
 from nvs_envs.state import DRAWER, LED, LIGHTBULB, SLIDER, DeskSnapshot
 from nvs_envs.tasks.predicates import BLOCK_SET, COLOURS, ROBOT, TASK_NAMES, get_task
@@ -28,9 +28,6 @@ DRAWER_STATES = ("closed", "open")
 DRAWER_OPEN_Q = 0.11  # drawer joint above which the drawer counts as open (half its 0.22 range)
 STACK_DZ = 0.02  # centre height gap, half a block's height, that makes a block-block contact a stack
 STACK_XY = 0.04  # without contacts: centres this close horizontally and one block height apart are stacked
-COMPARTMENT_Y = (0.02, 0.16)  # depth of the slider compartments
-DRAWER_HALF_WIDTH = 0.22  # the drawer tray spans drawer_x +- this
-DRAWER_FLOOR_Z = 0.28  # top of the tray's bottom; a block centre between it and the work surface is inside
 SUPPORTS = frozenset({"table", "shelf", "drawer"}) | BLOCK_SET
 
 
@@ -120,11 +117,12 @@ def _block_location(snap: DeskSnapshot, variant: SceneVariant, block: str) -> st
             return "stacked_top"
         if dz < -STACK_DZ:
             return "stacked_bottom"
-    in_tray = abs(x - variant.drawer_x) <= DRAWER_HALF_WIDTH and DRAWER_FLOOR_Z < z < TABLE_Z
+    in_tray = abs(x - variant.drawer_x) <= DESK.drawer_half_width and DESK.drawer_floor_z < z < DESK.table_z
     if "drawer" in contacts or in_tray:
         return "drawer"
     lo, hi = variant.slider_x - variant.slider_travel, variant.slider_x + variant.slider_travel
-    in_compartment = lo <= x <= hi and COMPARTMENT_Y[0] <= y <= COMPARTMENT_Y[1] and z >= TABLE_Z
+    depth = DESK.compartment_y
+    in_compartment = lo <= x <= hi and depth[0] <= y <= depth[1] and z >= DESK.table_z
     if "shelf" in contacts or in_compartment:
         return "slider_left" if x < variant.slider_x else "slider_right"
     return "table"
