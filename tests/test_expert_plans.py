@@ -12,8 +12,13 @@ import numpy as np
 from nvs_envs import EP_LEN
 from nvs_envs.envs.desk_env import DeskEnv
 from nvs_envs.experts import DeskView, ExpertConfig, make_expert
-from nvs_envs.experts import plans
+from nvs_envs.experts import compartment, grasp, pick, place, push
+from nvs_envs.experts.articulations import ART
+from nvs_envs.experts.compartment import COMP
+from nvs_envs.experts.grasp import GRASP
 from nvs_envs.experts.motion import top_down
+from nvs_envs.experts.pick import PICK
+from nvs_envs.experts.place import PLACE
 from nvs_envs.scene.geometry import DESK, HAND
 from nvs_envs.scene.variants import BLOCKS
 from nvs_envs.state import DRAWER, SLIDER, block_slice
@@ -50,7 +55,7 @@ def _run(env: DeskEnv, task: str, seed: int = 0, watch=None, config: ExpertConfi
 
 
 def test_hand_box_lies_along_the_closing_axis():
-    lo, hi = plans._hand_corners(top_down(np.pi / 2)).min(0), plans._hand_corners(top_down(np.pi / 2)).max(0)
+    lo, hi = grasp.hand_corners(top_down(np.pi / 2)).min(0), grasp.hand_corners(top_down(np.pi / 2)).max(0)
     assert np.isclose(hi[0] - lo[0], 2 * 0.104, atol=0.02)  # closing along x: long along x
     assert hi[1] - lo[1] < 0.1
     assert lo[2] > 0.07  # the hand body is above the fingertips
@@ -62,9 +67,9 @@ def test_footprint_of_a_block_along_a_line():
     view = DeskView(env)
     motion = make_expert("lift_red_block_slider", env).motion
     p, hx = view.block_pos("red_block"), view.block_half_size("red_block")[0]
-    lo, hi = plans._footprint_x(motion, "red_block", float(p[1]))
+    lo, hi = grasp.footprint_x(motion, "red_block", float(p[1]))
     assert np.isclose(lo, p[0] - hx, atol=0.003) and np.isclose(hi, p[0] + hx, atol=0.003)
-    assert plans._footprint_x(motion, "red_block", float(p[1]) + 0.05) is None
+    assert grasp.footprint_x(motion, "red_block", float(p[1]) + 0.05) is None
 
 
 def test_a_compartment_block_by_the_wall_is_pushed_clear_and_lifted():
@@ -78,7 +83,7 @@ def test_a_compartment_block_by_the_wall_is_pushed_clear_and_lifted():
     wall = env.sim.variant.slider_x - env.sim.variant.slider_travel
     _start(env, "lift_red_block_slider", 0, "red_block", wall + 0.065, 0.065, np.pi / 2, slider=0.0)
     view = DeskView(env)
-    assert view.block_pos("red_block")[1] < plans.DEEP_RAKE_FROM_Y
+    assert view.block_pos("red_block")[1] < COMP.deep_rake_from_y
     assert view.block_pos("red_block")[0] - wall < HAND.half_length  # no room for the hand
     assert _run(env, "lift_red_block_slider")
     assert view.block_pos("red_block")[0] - wall > HAND.half_length  # it was pushed out first
@@ -91,7 +96,7 @@ def test_a_compartment_block_by_the_wall_deep_in_is_raked_forward_and_lifted():
     view = DeskView(env)
     ys: list[float] = []
     assert _run(env, "lift_red_block_slider", watch=lambda: ys.append(float(view.block_pos("red_block")[1])))
-    assert min(ys) < plans.DEEP_RAKE_TO_Y + 0.01  # brought forward to the slanted pinch
+    assert min(ys) < COMP.deep_rake_to_y + 0.01  # brought forward to the slanted pinch
 
 
 def test_a_long_drawer_block_under_the_desk_edge_is_dragged_out_and_lifted():
@@ -100,10 +105,10 @@ def test_a_long_drawer_block_under_the_desk_edge_is_dragged_out_and_lifted():
     view = DeskView(env)
     x = env.sim.variant.drawer_x
     _start(env, "lift_pink_block_drawer", 0, "pink_block", x, -0.27, 0.0, drawer=0.22)
-    assert plans._across_y_near_edge(make_expert("lift_pink_block_drawer", env).motion, "pink_block")
+    assert place.across_y_near_edge(make_expert("lift_pink_block_drawer", env).motion, "pink_block")
     ys = []
     assert _run(env, "lift_pink_block_drawer", watch=lambda: ys.append(view.block_pos("pink_block")[1]))
-    assert min(ys) < plans.DRAWER_CLEAR_Y  # dragged toward the drawer's front before the grasp
+    assert min(ys) < PLACE.drawer_clear_y  # dragged toward the drawer's front before the grasp
 
 
 def test_a_part_way_door_is_nudged_home_with_the_block_still_held():
@@ -121,7 +126,7 @@ def test_a_part_way_door_is_nudged_home_with_the_block_still_held():
         set_down.append("table" in view.snapshot().contacts["red_block"] and view.block_pos("red_block")[1] < -0.02)
 
     assert _run(env, "place_in_slider", watch=watch)
-    assert view.joint(SLIDER) > travel - plans.DOOR_SLACK  # pushed home
+    assert view.joint(SLIDER) > travel - ART.door_slack  # pushed home
     assert not any(set_down)
 
 
@@ -130,8 +135,8 @@ def test_a_long_block_lying_across_a_compartment_is_taken_with_a_slanted_pinch()
     centre = env.sim.variant.slider_x - env.sim.variant.slider_travel / 2  # of the left compartment
     _start(env, "lift_pink_block_slider", 0, "pink_block", centre, 0.065, 0.0, slider=0.0)
     motion = make_expert("lift_pink_block_slider", env).motion
-    assert plans._width_along(motion, "pink_block", np.array([1.0, 0.0])) > plans.GRASP_MAX_WIDTH  # too wide across x
-    assert plans._slanted_compartment_grasp(motion, "pink_block") is not None
+    assert grasp.width_along(motion, "pink_block", np.array([1.0, 0.0])) > GRASP.grasp_max_width  # too wide across x
+    assert compartment.slanted_compartment_grasp(motion, "pink_block") is not None
     assert _run(env, "lift_pink_block_slider")
 
 
@@ -140,8 +145,8 @@ def test_a_block_by_the_door_edge_with_no_room_to_push_is_taken_with_a_slanted_p
     edge = env.sim.variant.slider_x  # door on the right: the left compartment is open up to here
     _start(env, "lift_blue_block_slider", 0, "blue_block", edge - 0.053, 0.065, 0.3, slider=0.0)
     motion = make_expert("lift_blue_block_slider", env).motion
-    assert not plans._straddled(motion, "blue_block")  # a hand closing along x does not fit around it
-    rot, _, _ = plans._slanted_compartment_grasp(motion, "blue_block")
+    assert not compartment.straddled(motion, "blue_block")  # a hand closing along x does not fit around it
+    rot, _, _ = compartment.slanted_compartment_grasp(motion, "blue_block")
     assert abs(rot[1, 1]) > 0.9  # the fingers close along y (the TCP's y axis)
     assert _run(env, "lift_blue_block_slider")
 
@@ -197,7 +202,7 @@ def test_a_drawer_grasp_stands_off_the_side_wall():
     x = env.sim.variant.drawer_x + 0.16  # its side 3 cm from the drawer's right wall
     _start(env, "lift_pink_block_drawer", 0, "pink_block", x, -0.3, np.pi / 2, drawer=0.22)
     motion = make_expert("lift_pink_block_drawer", env).motion
-    shift = plans._drawer_shift(motion, "pink_block", plans.grasp_yaws(motion, "pink_block"))
+    shift = grasp.drawer_shift(motion, "pink_block", grasp.grasp_yaws(motion, "pink_block"))
     assert shift[0] < -0.005  # away from the wall, along x (the closing axis)
     drawer = []
     assert _run(env, "lift_pink_block_drawer", watch=lambda: drawer.append(motion.view.joint(DRAWER)))
@@ -211,7 +216,7 @@ def test_a_block_under_the_door_handle_is_drawn_out_before_it_is_turned():
     _start(env, "rotate_pink_block_right", 0, "pink_block", handle[0], -0.033, -0.7, slider=0.0)
     view = DeskView(env)
     start = view.block_pos("pink_block")
-    assert start[1] + 0.02 > plans.HANDLE_FRONT_Y  # partly under the handle's bar
+    assert start[1] + 0.02 > GRASP.handle_front_y  # partly under the handle's bar
     assert _run(env, "rotate_pink_block_right")
     assert np.linalg.norm(view.block_pos("pink_block")[:2] - start[:2]) < 0.1  # the task's limit
 
@@ -222,7 +227,7 @@ def test_a_push_slants_past_the_button():
     button = DeskView(env).geom_pos("button_cap")
     _start(env, "push_red_block_left", 0, "red_block", button[0] + 0.13, button[1] + 0.022, 0.0)
     motion = make_expert("push_red_block_left", env).motion
-    assert plans._button_slope(motion, "red_block", -1) > 0.1  # passes on the cabinet side of the cap
+    assert push.button_slope(motion, "red_block", -1) > 0.1  # passes on the cabinet side of the cap
     led = motion.view.led()
     assert _run(env, "push_red_block_left")
     assert motion.view.led() == led  # the cap was not pressed
@@ -236,7 +241,7 @@ def test_a_push_slanting_toward_the_cabinet_leans_the_hand_for_where_it_ends():
     # back edge to the door's handle
     _start(env, "push_red_block_left", 11, "red_block", button[0] + 0.126, button[1] - 0.011, np.deg2rad(12.0))
     motion = make_expert("push_red_block_left", env).motion
-    assert plans._button_slope(motion, "red_block", -1) > 0.5
+    assert push.button_slope(motion, "red_block", -1) > 0.5
     assert _run(env, "push_red_block_left", seed=11)
 
 
@@ -247,12 +252,12 @@ def test_a_long_block_raked_from_the_handle_comes_out_far_enough_for_the_hand():
     _start(env, "lift_blue_block_table", 12, "blue_block", -0.019, -0.0565, -3.014, slider=travel)
     view = DeskView(env)
     motion = make_expert("lift_blue_block_table", env).motion
-    yaw = plans.grasp_yaws(motion, "blue_block")
-    assert not plans.hand_clear(motion, "blue_block", yaw)  # taken across its short side, the hand reaches the handle
-    assert plans._clear_y(motion, "blue_block", yaw) < plans.RAKE_TO_Y  # ... even from the usual rake's end
+    yaw = grasp.grasp_yaws(motion, "blue_block")
+    assert not grasp.hand_clear(motion, "blue_block", yaw)  # taken across its short side, the hand reaches the handle
+    assert grasp.clear_y(motion, "blue_block", yaw) < PICK.rake_to_y  # ... even from the usual rake's end
     lowest = []
     assert _run(env, "lift_blue_block_table", watch=lambda: lowest.append(view.block_pos("blue_block")[1]))
-    assert min(lowest) < plans.RAKE_TO_Y - 0.02  # raked out further
+    assert min(lowest) < PICK.rake_to_y - 0.02  # raked out further
 
 
 def test_a_long_drawer_block_against_the_front_wall_is_taken_along_its_length():
@@ -262,7 +267,7 @@ def test_a_long_drawer_block_against_the_front_wall_is_taken_along_its_length():
     # lying along x, 8 mm off the front wall: no finger fits between them
     _start(env, "lift_red_block_drawer", 0, "red_block", env.sim.variant.drawer_x, front + 0.028, 0.05, drawer=0.22)
     motion = make_expert("lift_red_block_drawer", env).motion
-    closing = plans._closing(plans.grasp_yaws(motion, "red_block"))
+    closing = grasp.closing_axis(grasp.grasp_yaws(motion, "red_block"))
     assert abs(closing[0]) > 0.95  # along the block's length (x), not across it
     assert _run(env, "lift_red_block_drawer")
 
@@ -287,7 +292,7 @@ def test_a_block_raked_to_be_turned_is_carried_back_toward_where_it_lay():
     view = DeskView(env)
     start = view.block_pos("red_block")
     assert _run(env, "rotate_red_block_right", seed=4)
-    assert np.linalg.norm(view.block_pos("red_block") - start) < plans.ROTATE_AWAY + 0.01
+    assert np.linalg.norm(view.block_pos("red_block") - start) < PICK.rotate_away + 0.01
 
 
 def test_a_far_slanted_pinch_is_steered_without_the_reach_lean_where_the_arm_reaches_it():
@@ -296,7 +301,7 @@ def test_a_far_slanted_pinch_is_steered_without_the_reach_lean_where_the_arm_rea
     # 29 degrees, past the block's height
     _start(env, "lift_red_block_slider", 18, "red_block", 0.202, 0.059, np.deg2rad(161.0), slider=0.24)
     motion = make_expert("lift_red_block_slider", env).motion
-    rot, tcp, reach = plans._slanted_compartment_grasp(motion, "red_block")
+    rot, tcp, reach = compartment.slanted_compartment_grasp(motion, "red_block")
     assert not reach and np.degrees(np.arccos(-rot[2, 2])) < 25.0
     assert _run(env, "lift_red_block_slider", seed=18)
 
@@ -307,8 +312,8 @@ def test_a_grasp_deep_in_a_compartment_leans_the_wrist_off_the_top_plate():
     motion = make_expert("lift_red_block_slider", env).motion
     p = motion.view.block_pos("red_block")
     assert p[1] > 0.11
-    grasp = np.array([plans._compartment_grasp_x(motion, "red_block"), p[1], p[2] + 0.004])
-    assert plans._compartment_grasp_hand(motion, np.pi / 2, grasp)[2, 2] > -0.99  # leaning toward +y
+    grasp = np.array([compartment.compartment_grasp_x(motion, "red_block"), p[1], p[2] + 0.004])
+    assert compartment.compartment_grasp_hand(motion, np.pi / 2, grasp)[2, 2] > -0.99  # leaning toward +y
     assert _run(env, "lift_red_block_slider", seed=26)
 
 
@@ -327,15 +332,15 @@ def test_a_held_up_hand_counts_as_stalled_and_a_moving_one_does_not():
         view = View()
 
     hand = Hand()
-    stalled = plans._stalled(hand, steps=5)
+    stalled = pick.stalled(hand, steps=5)
     assert not any(stalled() for _ in range(4))  # not yet 5 steps watched
     assert stalled()  # 5 steps without moving, 5 cm short of its target
-    moving = plans._stalled(hand, steps=5)
+    moving = pick.stalled(hand, steps=5)
     for i in range(8):
         hand.view.tcp = np.array([0.0, 0.002 * i, 0.0])
         assert not moving()
     hand.view.target = hand.view.tcp.copy()  # arrived: still, but not held up
-    arrived = plans._stalled(hand, steps=5)
+    arrived = pick.stalled(hand, steps=5)
     assert not any(arrived() for _ in range(6))
 
 
@@ -347,13 +352,13 @@ def test_a_block_deep_by_the_door_edge_is_raked_forward_then_lifted():
     _start(env, "lift_blue_block_slider", 0, "blue_block", env.sim.variant.slider_x - 0.035, 0.10, 0.3, slider=0.0)
     view = DeskView(env)
     motion = make_expert("lift_blue_block_slider", env).motion
-    assert not plans._straddled(motion, "blue_block")
-    assert plans._slanted_compartment_grasp(motion, "blue_block") is None
-    rot, tcp = plans._deep_rake_pose(motion, "blue_block")
-    assert tcp[1] > view.block_pos("blue_block")[1] and plans._off_cabinet(motion, rot, tcp)
+    assert not compartment.straddled(motion, "blue_block")
+    assert compartment.slanted_compartment_grasp(motion, "blue_block") is None
+    rot, tcp = compartment.deep_rake_pose(motion, "blue_block")
+    assert tcp[1] > view.block_pos("blue_block")[1] and grasp.off_cabinet(motion, rot, tcp)
     ys: list[float] = []
     assert _run(env, "lift_blue_block_slider", watch=lambda: ys.append(float(view.block_pos("blue_block")[1])))
-    assert min(ys) < plans.DEEP_RAKE_TO_Y + 0.005  # it was raked forward first
+    assert min(ys) < COMP.deep_rake_to_y + 0.005  # it was raked forward first
 
 
 def test_no_deep_rake_where_the_fingertips_find_no_room_behind_the_block():
@@ -361,10 +366,10 @@ def test_no_deep_rake_where_the_fingertips_find_no_room_behind_the_block():
     x = env.sim.variant.slider_x - 0.035
     _start(env, "lift_blue_block_slider", 0, "blue_block", x, 0.10, 0.0, slider=0.0)
     motion = make_expert("lift_blue_block_slider", env).motion
-    assert plans._deep_rake_pose(motion, "blue_block") is not None  # 4 cm from the back wall
+    assert compartment.deep_rake_pose(motion, "blue_block") is not None  # 4 cm from the back wall
     _start(env, "lift_blue_block_slider", 0, "blue_block", x, 0.125, 0.0, slider=0.0)
     motion = make_expert("lift_blue_block_slider", env).motion
-    assert plans._deep_rake_pose(motion, "blue_block") is None  # 1.5 cm: the fingertips would land on its top
+    assert compartment.deep_rake_pose(motion, "blue_block") is None  # 1.5 cm: the fingertips would land on its top
 
 
 def test_a_block_is_stacked_with_a_leaning_hand_close_in_front_of_the_door():
@@ -373,7 +378,7 @@ def test_a_block_is_stacked_with_a_leaning_hand_close_in_front_of_the_door():
     motion = make_expert("stack_block", env).motion
     base = "blue_block"
     assert motion.view.held_block() == "pink_block" and motion.view.block_pos(base)[1] > -0.08
-    assert not plans.hand_clear(motion, base, plans.grasp_yaws(motion, base))
+    assert not grasp.hand_clear(motion, base, grasp.grasp_yaws(motion, base))
     assert _run(env, "stack_block", seed=9)
 
 
@@ -386,9 +391,9 @@ def test_a_block_in_a_part_open_drawer_is_lifted_after_the_drawer_is_opened_full
     scene[block_slice("pink_block").start + 1] += 0.095
     env.reset(options={"task": "lift_pink_block_drawer", "scene_obs": scene})
     view = DeskView(env)
-    assert view.joint(DRAWER) < plans.DRAWER_FULL_OPEN
+    assert view.joint(DRAWER) < PLACE.drawer_full_open
     assert _run(env, "lift_pink_block_drawer")
-    assert view.joint(DRAWER) > plans.DRAWER_FULL_OPEN
+    assert view.joint(DRAWER) > PLACE.drawer_full_open
 
 
 def test_a_long_block_turned_against_the_back_wall_is_dragged_out_by_its_front_end_and_lifted():
@@ -398,10 +403,10 @@ def test_a_long_block_turned_against_the_back_wall_is_dragged_out_by_its_front_e
     _start(env, "lift_pink_block_slider", 0, "pink_block", -0.30, 0.105, 0.45, slider=0.0)
     view = DeskView(env)
     motion = make_expert("lift_pink_block_slider", env).motion
-    assert not plans._straddled(motion, "pink_block")
-    assert plans._slanted_compartment_grasp(motion, "pink_block") is None
-    assert plans._deep_rake_pose(motion, "pink_block") is None
-    _, tcp = plans._deep_rake_pose(motion, "pink_block", anywhere=True)
+    assert not compartment.straddled(motion, "pink_block")
+    assert compartment.slanted_compartment_grasp(motion, "pink_block") is None
+    assert compartment.deep_rake_pose(motion, "pink_block") is None
+    _, tcp = compartment.deep_rake_pose(motion, "pink_block", anywhere=True)
     assert tcp[0] < view.block_pos("pink_block")[0] - 0.02  # behind its front (left) end
     ys: list[float] = []
     assert _run(env, "lift_pink_block_slider", watch=lambda: ys.append(float(view.block_pos("pink_block")[1])))
@@ -426,7 +431,7 @@ def test_a_smaller_block_deep_in_and_far_from_where_the_hand_fits_is_raked_forwa
     x0 = float(view.block_pos("pink_block")[0])
     track: list[np.ndarray] = []
     assert _run(env, "lift_pink_block_slider", seed=55, watch=lambda: track.append(view.block_pos("pink_block")))
-    forward = next(p for p in track if p[1] < plans.DEEP_RAKE_FROM_Y)  # raked forward ...
+    forward = next(p for p in track if p[1] < COMP.deep_rake_from_y)  # raked forward ...
     assert abs(forward[0] - x0) < 0.03  # ... before any push along x
 
 
@@ -440,10 +445,10 @@ def test_a_slanted_pinch_never_lands_an_open_finger_on_the_block():
     p = DeskView(env).block_pos("pink_block")
     rot = top_down(np.pi / 2)  # closing along x
     low = np.array([p[0], p[1], p[2]])
-    assert not plans._open_finger_on(motion, "pink_block", rot, low)  # 4 cm wide: the fingers pass beside it
-    assert plans._open_finger_on(motion, "pink_block", rot, low - [0.025, 0.0, 0.0])
-    assert not plans._open_finger_on(motion, "pink_block", rot, low + [0.025, 0.0, 0.06])  # above its top
-    assert plans._slanted_compartment_grasp(motion, "pink_block") is None
+    assert not compartment.open_finger_on(motion, "pink_block", rot, low)  # 4 cm wide: the fingers pass beside it
+    assert compartment.open_finger_on(motion, "pink_block", rot, low - [0.025, 0.0, 0.0])
+    assert not compartment.open_finger_on(motion, "pink_block", rot, low + [0.025, 0.0, 0.06])  # above its top
+    assert compartment.slanted_compartment_grasp(motion, "pink_block") is None
 
 
 def test_a_push_toward_the_desk_edge_with_little_room_past_the_mark_keeps_the_block_on_the_desk():
@@ -470,8 +475,8 @@ def test_the_long_block_along_y_by_the_divider_is_dragged_out_and_lifted():
     _start(env, "lift_pink_block_slider", 0, "pink_block", env.sim.variant.slider_x - 0.065, 0.058, 1.75, slider=0.0)
     view = DeskView(env)
     motion = make_expert("lift_pink_block_slider", env).motion
-    assert not plans._straddled(motion, "pink_block")
-    assert plans._slanted_compartment_grasp(motion, "pink_block") is None
+    assert not compartment.straddled(motion, "pink_block")
+    assert compartment.slanted_compartment_grasp(motion, "pink_block") is None
     ys: list[float] = []
     assert _run(env, "lift_pink_block_slider", watch=lambda: ys.append(float(view.block_pos("pink_block")[1])))
     assert min(ys) < DESK.shelf_front_y - 0.05  # taken out on the work surface

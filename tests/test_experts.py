@@ -59,7 +59,7 @@ def test_a_finished_plan_that_did_not_succeed_is_retried(monkeypatch):
             action[0] = 0.1 * (k + 1)
             yield action
 
-    monkeypatch.setattr(expert_module, "_plan_for", lambda task: plan)
+    monkeypatch.setattr(expert_module, "plan_for", lambda task: plan)
     env = DeskEnv(scene="D", obs_mode="state", task="turn_on_led")
     env.reset(seed=0)
     ex = make_expert("turn_on_led", env)
@@ -138,3 +138,11 @@ def test_expert_chains_the_first_evaluation_sequences():
     results = evaluate(EvalConfig(agent="expert", num_chains=6, scene="D", obs_mode="state"), workers=0,
                        progress=False)
     assert results["avg_len"] >= 4.0, results["avg_len"]
+
+
+def test_every_task_has_one_plan():
+    from nvs_envs.experts.plans import PLANS, plan_for
+
+    assert sorted(PLANS) == sorted(TASK_NAMES)
+    with pytest.raises(ValueError, match="valid tasks"):
+        plan_for("open_the_fridge")

@@ -8,51 +8,18 @@ evaluation protocol (``reset()``, ``act(obs)``), reading the task from the instr
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
-from nvs_envs.experts import plans
 from nvs_envs.experts.motion import Actions, ExpertConfig, Motion
+from nvs_envs.experts.pick import pick_up_dropped, set_down
+from nvs_envs.experts.plans import plan_for
 from nvs_envs.experts.view import DeskView
-from nvs_envs.scene.variants import BLOCKS
 from nvs_envs.tasks.language import eval_phrasing, train_phrasings
-from nvs_envs.tasks.predicates import COLOURS, TASK_NAMES, get_task
+from nvs_envs.tasks.predicates import TASK_NAMES
 
 _NEEDS_HELD = ("place_in_slider", "place_in_drawer", "stack_block")
 MAX_ATTEMPTS = 3  # plans per task: the first and two retries from wherever it left the scene
 RETRY_SETTLE = 8  # steps held still before a retry
-
-
-def _plan_for(task: str) -> Callable[[Motion], Actions]:
-    """The plan of one task (a function of the motion primitives)."""
-    get_task(task)
-    for colour, block in zip(COLOURS, BLOCKS):
-        for side, sign in (("left", 1), ("right", -1)):
-            if task == f"rotate_{colour}_block_{side}":
-                return lambda m, b=block, s=sign: plans.rotate(m, b, s)
-        for side, sign in (("right", 1), ("left", -1)):
-            if task == f"push_{colour}_block_{side}":
-                return lambda m, b=block, s=sign: plans.push(m, b, s)
-        for where in ("table", "slider", "drawer"):
-            if task == f"lift_{colour}_block_{where}":
-                return lambda m, b=block, w=where: plans.lift(m, b, w)
-    table: dict[str, Callable[[Motion], Actions]] = {
-        "move_slider_left": lambda m: plans.slide_door(m, +1),
-        "move_slider_right": lambda m: plans.slide_door(m, -1),
-        "open_drawer": lambda m: plans.drawer(m, +1),
-        "close_drawer": lambda m: plans.drawer(m, -1),
-        "place_in_slider": lambda m: plans.place(m, "slider"),
-        "place_in_drawer": lambda m: plans.place(m, "drawer"),
-        "push_into_drawer": plans.push_into_drawer,
-        "turn_on_led": plans.press_button,
-        "turn_off_led": plans.press_button,
-        "turn_on_lightbulb": lambda m: plans.flip_switch(m, True),
-        "turn_off_lightbulb": lambda m: plans.flip_switch(m, False),
-        "stack_block": plans.stack,
-        "unstack_block": plans.unstack,
-    }
-    return table[task]
 
 
 class Expert:
@@ -63,7 +30,7 @@ class Expert:
         self.task = task
         self.view = DeskView(env)
         self.motion = Motion(self.view, config, rng)
-        self._plan = _plan_for(task)
+        self._plan = plan_for(task)
         self.attempts = 1
         self._actions = self._script()
         self.done = False
@@ -75,11 +42,11 @@ class Expert:
             # the state the last attempt left
             yield from self.motion.hold(RETRY_SETTLE)
         if self.task not in _NEEDS_HELD:
-            yield from plans.set_down(self.motion)
+            yield from set_down(self.motion)
         else:
             # the block held at the start slipped out on the way: place and stack judge only
             # the start and the end, so take it up again from the work surface
-            yield from plans.pick_up_dropped(self.motion)
+            yield from pick_up_dropped(self.motion)
         yield from self._plan(self.motion)
 
     def act(self) -> np.ndarray:
