@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -83,7 +82,7 @@ def test_no_pd_synthesizes_when_the_env_is_not_wrapped(env):
         blind.act(obs)
 
 
-def test_hulc_replans_and_latency(env):
+def test_hulc_replans_and_the_student_acts(env):
     torch.manual_seed(0)
     model = make_model("hulc", replan_every=5, window=8)
     agent = PolicyAgent(model, STATS, FakeLanguage(), env)
@@ -91,9 +90,5 @@ def test_hulc_replans_and_latency(env):
     assert agent._memory["steps"] == 7 and agent._memory["plan"].shape == (1, 32, 32)
     student = PolicyAgent(make_model("nvspolicy"), STATS, FakeLanguage(), env)
     obs, _ = env.reset(seed=0)
-    student.act(obs)
-    t = time.perf_counter()
-    for _ in range(10):
-        student.act(obs)
-    per_step = (time.perf_counter() - t) / 10
-    assert per_step < 0.5, f"NVSPolicy with the student takes {per_step * 1e3:.0f} ms a step"
+    actions = [student.act(obs) for _ in range(3)]  # its speed is measured by benchmarks/agents_latency.py
+    assert all(a.shape == (7,) and np.isfinite(a).all() for a in actions)

@@ -51,7 +51,8 @@ def test_every_variant_trains_and_acts(variant):
     assert torch.isfinite(out["loss"]) and out["loss"].ndim == 0
     out["loss"].backward()
     trained = [p for p in model.parameters() if p.requires_grad]
-    assert all(p.grad is not None for p in trained if p.grad is not None) and any(p.grad is not None for p in trained)
+    grads = [p.grad for p in trained if p.grad is not None]
+    assert grads and all(torch.isfinite(g).all() for g in grads) and any(g.abs().sum() > 0 for g in grads)
     model.eval()
     sizes = {"robot_obs": 15, "scene_obs": 24}  # the state vectors a state model reads, else images
     frame = {k: torch.randn(1, sizes[k]) if k in sizes else torch.randint(0, 256, (1, 84, 84, 3), dtype=torch.uint8)
