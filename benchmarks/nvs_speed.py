@@ -2,10 +2,12 @@
 
 The process pins itself to one CPU core and limits every thread pool (BLAS, OpenCV, Mesa's
 llvmpipe) to one thread before importing them. Inputs are wrist images and depths of seeded
-random rollouts of ``nvs_envs/Desk-v0`` with the adaptive angle (the default wrapper setting);
-each backend runs ``--repeats`` times over all of them. ``viewpoint`` is the pose selection
-alone; ``render`` is the simulator's GL render of the novel camera. Printed, never asserted
-(target for ``warp``: <= 2 ms).
+random rollouts of ``nvs_envs/Desk-v0`` with the adaptive angle (the default wrapper setting),
+and for ``fused`` the static camera's image and depth too; each backend runs ``--repeats``
+times over all of them. ``viewpoint`` is the pose selection alone; ``static RGB-D render`` is
+the extra render the wrapper makes for ``fused`` outside obs_mode ``rgbd``; ``render`` is the
+simulator's GL render of the novel camera. Printed, never asserted (targets: ``warp`` <= 2 ms,
+``fused`` <= 3 ms).
 
     python benchmarks/nvs_speed.py --states 20 --repeats 10
 """
@@ -28,7 +30,7 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 import nvs_envs  # noqa: E402,F401  (registers the env ids)
-from nvs_envs.nvs import ViewpointConfig, make_backend, select_viewpoint  # noqa: E402
+from nvs_envs.nvs import ViewpointConfig, make_backend, select_viewpoint, static_view, uses_static  # noqa: E402
 
 
 def timed(fn: Callable[[], object], repeats: int) -> np.ndarray:
@@ -58,11 +60,13 @@ def main() -> None:
     backends = {
         "warp (hard, default)": make_backend("warp"),
         "warp (soft)": make_backend("warp", splat="soft"),
+        "fused": make_backend("fused"),
         "blank": make_backend("blank"),
         "render": make_backend("render", env=unwrapped),
     }
-    times: dict[str, list[np.ndarray]] = {"viewpoint": [], **{name: [] for name in backends}}
-    holes = []
+    times: dict[str, list[np.ndarray]] = {"viewpoint": [], "static RGB-D render": [],
+                                          **{name: [] for name in backends}}
+    holes: dict[str, list[float]] = {"warp (hard, default)": [], "fused": []}
     for _ in range(args.states):
         for _ in range(3):
             env.step(rng.uniform(-1.0, 1.0, 7) * [1, 1, 1, 0.3, 0.3, 0.3, 1])
@@ -70,17 +74,23 @@ def main() -> None:
         cam = unwrapped.camera_info("gripper")
         vp = select_viewpoint(depth, cam.cam_to_world, rng, ViewpointConfig())
         times["viewpoint"].append(timed(lambda: select_viewpoint(depth, cam.cam_to_world, rng), args.repeats))
+        times["static RGB-D render"].append(timed(lambda: unwrapped.render_named("static", depth=True),
+                                                  args.repeats))
+        static = static_view(unwrapped, vp.cam_to_world)
         for name, backend in backends.items():
-            times[name].append(timed(lambda b=backend: b(rgb, depth, cam.K, vp.relative_pose), args.repeats))
-        holes.append(backends["warp (hard, default)"](rgb, depth, cam.K, vp.relative_pose)[1].mean())
+            extra = {"static": static} if uses_static(backend) else {}
+            times[name].append(timed(lambda b=backend, e=extra: b(rgb, depth, cam.K, vp.relative_pose, **e),
+                                     args.repeats))
+            if name in holes:
+                holes[name].append(backend(rgb, depth, cam.K, vp.relative_pose, **extra)[1].mean())
     env.close()
-    print(f"84x84, one core, {args.states} states x {args.repeats} calls, adaptive angle "
-          f"(mean hole fraction {np.mean(holes):.2f})")
-    print(f"{'step':<22} {'median ms':>10} {'mean ms':>9} {'p90 ms':>8}")
+    print(f"84x84, one core, {args.states} states x {args.repeats} calls, adaptive angle (mean hole fraction "
+          + ", ".join(f"{name} {np.mean(h):.2f}" for name, h in holes.items()) + ")")
+    print(f"{'step':<22} {'median ms':>10} {'mean ms':>9} {'p90 ms':>8} {'min ms':>8}")
     for name, runs in times.items():
         ms = np.concatenate(runs) * 1e3
-        print(f"{name:<22} {np.median(ms):>10.3f} {ms.mean():>9.3f} {np.percentile(ms, 90):>8.3f}")
-    print("target: warp <= 2 ms per frame")
+        print(f"{name:<22} {np.median(ms):>10.3f} {ms.mean():>9.3f} {np.percentile(ms, 90):>8.3f} {ms.min():>8.3f}")
+    print("targets: warp <= 2 ms, fused <= 3 ms per frame")
 
 
 if __name__ == "__main__":

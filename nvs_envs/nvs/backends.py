@@ -7,6 +7,8 @@ Built in:
   fovy_deg, width, height)`` in the simulator state that produced the image (the unwrapped
   :class:`nvs_envs.envs.DeskEnv`); the image and depth only give the size.
 - ``warp``: depth-based forward warping + inpainting (:mod:`nvs_envs.nvs.warp`).
+- ``fused``: ``warp`` of the wrist and the static RGB-D frames, z-buffered together, then
+  inpainting (:mod:`nvs_envs.nvs.fused`); it is called with ``static=`` (``uses_static``).
 - ``blank``: zeros, everything masked (the paper's "w/o NS").
 
 A user backend (GenWarp, any model) is registered with a factory::
@@ -26,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from nvs_envs.nvs.base import BlankBackend, SynthesisBackend, SynthesisInputError, check_inputs
+from nvs_envs.nvs.fused import FusedBackend, FusedConfig
 from nvs_envs.nvs.geometry import invert_rigid
 from nvs_envs.nvs.warp import WarpBackend, WarpConfig
 
@@ -64,9 +67,17 @@ def _warp_factory(config: WarpConfig | None = None, **fields: Any) -> WarpBacken
     return WarpBackend(config if config is not None else WarpConfig(**fields))
 
 
+def _fused_factory(config: FusedConfig | None = None, **fields: Any) -> FusedBackend:
+    """``make_backend("fused", occlusion_margin=0.1)`` or ``make_backend("fused", config=FusedConfig(...))``."""
+    if config is not None and fields:
+        raise ValueError("give either a FusedConfig or its fields, not both")
+    return FusedBackend(config if config is not None else FusedConfig(**fields))
+
+
 _REGISTRY: dict[str, _Entry] = {
     "render": _Entry(RenderBackend, needs_env=True),
     "warp": _Entry(_warp_factory, needs_env=False),
+    "fused": _Entry(_fused_factory, needs_env=False),
     "blank": _Entry(BlankBackend, needs_env=False),
 }
 

@@ -11,11 +11,18 @@ A backend is any callable ``(image, depth, K, rel_pose) -> (novel_image, hole_ma
 
 It returns the novel view, (H, W, 3) uint8, and a (H, W) bool mask that is True where the
 pixel is not observed in the source image (filled by inpainting, or blank).
+
+A backend whose ``uses_static`` attribute is True (``fused``) also reads the desk's static
+camera: it is called with the keyword ``static``, a :class:`CameraView` of the same instant
+posed relative to the same novel camera. Callers (the wrapper, the view pairs, the benchmarks)
+gather that frame only for such backends (:func:`uses_static`), so a plain four-argument
+callable stays a valid backend.
 """
 
 from __future__ import annotations
 
-from typing import Protocol
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -33,6 +40,21 @@ class SynthesisBackend(Protocol):
     def __call__(self, image: np.ndarray, depth: np.ndarray, K: np.ndarray,
                  rel_pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ...
+
+
+@dataclass(frozen=True, eq=False)
+class CameraView:
+    """One more calibrated RGB-D frame of the scene, from a camera other than the source."""
+
+    image: np.ndarray  # (h, w, 3) uint8, any size
+    depth: np.ndarray  # (h, w) float metres along its optical axis; NaN, inf, <= 0: no depth
+    K: np.ndarray  # its own 3x3 pinhole intrinsics
+    rel_pose: np.ndarray  # 4x4 novel_from_view
+
+
+def uses_static(backend: Any) -> bool:
+    """Whether ``backend`` is to be called with ``static=`` (see the module docstring)."""
+    return bool(getattr(backend, "uses_static", False))
 
 
 def check_inputs(image: np.ndarray, depth: np.ndarray, K: np.ndarray, rel_pose: np.ndarray

@@ -1,9 +1,9 @@
 """Training pairs for the cycle-consistent VAE (NVSPolicy Sec. III-C).
 
 A pair is one simulator state seen from the wrist camera and from a novel camera near it
-(chosen by :func:`nvs_envs.nvs.viewpoint.select_viewpoint`, rendered by the simulator), each
-then corrupted independently by :func:`distort` so that the encoder learns to ignore the kind
-of artifacts a synthesized view has. The distortions, all drawn from the caller's
+(chosen by :func:`nvs_envs.nvs.viewpoint.select_viewpoint`, rendered by the simulator or
+synthesized by a backend), each then corrupted independently by :func:`distort` so that the
+encoder learns to ignore the kind of artifacts a synthesized view has. The distortions, all drawn from the caller's
 ``np.random.Generator``:
 
 - local geometry: a smooth random displacement field (Gaussian displacements on a coarse
@@ -21,6 +21,9 @@ from typing import Any
 import cv2
 import numpy as np
 
+from nvs_envs.nvs.backends import make_backend
+from nvs_envs.nvs.base import SynthesisBackend, check_outputs, uses_static
+from nvs_envs.nvs.fused import static_view
 from nvs_envs.nvs.viewpoint import Viewpoint, ViewpointConfig, select_viewpoint
 
 
@@ -99,15 +102,24 @@ def distort(image: np.ndarray, rng: np.random.Generator, config: DistortionConfi
 
 
 def make_view_pair(env: Any, rng: np.random.Generator, viewpoint: ViewpointConfig = ViewpointConfig(),
-                   distortion: DistortionConfig = DistortionConfig()) -> ViewPair:
+                   distortion: DistortionConfig = DistortionConfig(),
+                   backend: str | SynthesisBackend | None = None) -> ViewPair:
     """Render the env's current state from the wrist camera and a novel camera, then distort both.
 
     ``env`` is a desk env (wrapped or not): its unwrapped env gives ``render_named``,
-    ``camera_info`` and ``render_pose``. The state is not changed.
+    ``camera_info`` and ``render_pose``. The state is not changed. With ``backend`` (a
+    registered name such as ``"warp"`` or ``"fused"``, or a backend) the novel image is that
+    backend's synthesis from the wrist frame (and the static one, for a backend that reads it)
+    instead of the simulator's render; the random stream is the same either way.
     """
     unwrapped = getattr(env, "unwrapped", env)
     wrist, depth = unwrapped.render_named("gripper", depth=True)
     info = unwrapped.camera_info("gripper")
     vp = select_viewpoint(depth, info.cam_to_world, rng, viewpoint)
-    novel, _ = unwrapped.render_pose(vp.cam_to_world, info.fovy, info.width, info.height)
+    if backend is None:
+        novel, _ = unwrapped.render_pose(vp.cam_to_world, info.fovy, info.width, info.height)
+    else:
+        synthesize = make_backend(backend, env=unwrapped) if isinstance(backend, str) else backend
+        extra = {"static": static_view(unwrapped, vp.cam_to_world)} if uses_static(synthesize) else {}
+        novel, _ = check_outputs(*synthesize(wrist, depth, info.K, vp.relative_pose, **extra), wrist.shape[:2])
     return ViewPair(distort(wrist, rng, distortion), distort(novel, rng, distortion), wrist, novel, vp)

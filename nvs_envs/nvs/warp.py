@@ -61,8 +61,8 @@ class WarpConfig:
             raise ValueError(f"invalid WarpConfig {self}")
 
 
-def _transform(depth: np.ndarray, valid: np.ndarray, K: np.ndarray, T: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def warp_points(depth: np.ndarray, valid: np.ndarray, K: np.ndarray, T: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Source pixels -> novel-camera ``(u, v, z)`` of the points in front of it, and their
     flat source indices (per-coordinate 1-D arrays: faster than (N, 3) masking)."""
     h, w = depth.shape
@@ -79,19 +79,28 @@ def _transform(depth: np.ndarray, valid: np.ndarray, K: np.ndarray, T: np.ndarra
     return fx * xn / zn + cx, fy * yn / zn + cy, zn, keep
 
 
-def _splat_hard(u: np.ndarray, v: np.ndarray, z: np.ndarray, src: np.ndarray, image: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest-pixel splat with a z-buffer -> (H, W, 3) float32 image, (H, W) covered."""
+def splat_hard(u: np.ndarray, v: np.ndarray, z: np.ndarray, src: np.ndarray, image: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest-pixel splat with a z-buffer -> (H, W, 3) float32 image, (H, W) depth (inf: uncovered)."""
     h, w = image.shape[:2]
     inside = np.flatnonzero((u >= 0) & (u < w) & (v >= 0) & (v < h))
     lin = v[inside].astype(np.intp) * w + u[inside].astype(np.intp)  # truncation = floor here
-    z = z[inside]
-    zbuf = np.full(h * w, np.inf)
+    return zbuffer(lin, z[inside], src[inside], image, h, w)
+
+
+def zbuffer(lin: np.ndarray, z: np.ndarray, src: np.ndarray, image: np.ndarray, h: int, w: int
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Keep the nearest of the points splatted to flat pixel indices ``lin`` (depth ``z``, colour
+    ``image``'s flat pixel ``src``) -> (h, w, 3) float32 image (zero where empty) and (h, w)
+    depth buffer of ``z``'s dtype (inf where empty)."""
+    zbuf = np.full(h * w, np.inf, z.dtype)  # one dtype: minimum.at is several times slower when casting
     np.minimum.at(zbuf, lin, z)
     winners = z <= zbuf[lin]  # the nearest point of each pixel (ties: equal depth, any of them)
+    target, colors = lin[winners], np.take(image.reshape(-1, 3), src[winners], axis=0)
     out = np.zeros((h * w, 3), np.float32)
-    out[lin[winners]] = image.reshape(-1, 3)[src[inside[winners]]]
-    return out.reshape(h, w, 3), np.isfinite(zbuf).reshape(h, w)
+    for c in range(3):  # per channel: numpy scatters and gathers whole rows several times slower
+        out[target, c] = colors[:, c]
+    return out.reshape(h, w, 3), zbuf.reshape(h, w)
 
 
 def _splat_soft(u: np.ndarray, v: np.ndarray, z: np.ndarray, src: np.ndarray, image: np.ndarray,
@@ -146,11 +155,18 @@ def forward_warp(image: np.ndarray, depth: np.ndarray, K: np.ndarray, rel_pose: 
     else lands there.
     """
     img, dep, k, T = check_inputs(image, depth, K, rel_pose)
-    u, v, z, src = _transform(dep, valid_depth_mask(dep), k, T)
+    u, v, z, src = warp_points(dep, valid_depth_mask(dep), k, T)
     if config.splat == "hard":
-        out, covered = _splat_hard(u, v, z, src, img)
+        out, zbuf = splat_hard(u, v, z, src, img)
+        covered = np.isfinite(zbuf)
     else:
         out, covered = _splat_soft(u, v, z, src, img, config.temperature, config.min_coverage)
+    return fill_holes(out, covered, config)
+
+
+def fill_holes(out: np.ndarray, covered: np.ndarray, config: WarpConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Splatted float image (zero where not ``covered``) -> uint8 image with its cracks closed and
+    the remaining holes inpainted per ``config``, and the hole mask (True: inpainted)."""
     if config.crack_kernel > 1:
         covered = _fill_cracks(out, covered, config.crack_kernel)
     novel = np.clip(out + 0.5, 0, 255).astype(np.uint8)

@@ -15,9 +15,11 @@ Non-keyframes get a blank image (zeros, mask all 1: the paper) or, with
 viewpoint of the last keyframe, which on a keyframe is the current one.
 
 The wrist depth comes from ``depth_gripper`` in ``obs_mode="rgbd"`` and otherwise from one
-extra ``render_named("gripper", depth=True)`` per keyframe; the base observation is not
-changed. The wrapper's random stream is re-seeded from ``reset(seed=...)`` (mixed with a
-constant so that it differs from the env's own stream), or from ``seed`` at construction.
+extra ``render_named("gripper", depth=True)`` per keyframe; a backend that reads the static
+camera (``fused``) gets ``rgb_static`` / ``depth_static`` the same way (one extra static RGB-D
+render per keyframe outside ``rgbd``). The base observation is not changed. The wrapper's
+random stream is re-seeded from ``reset(seed=...)`` (mixed with a constant so that it
+differs from the env's own stream), or from ``seed`` at construction.
 Renderers belong to the env and are made lazily, so the wrapped env pickles and runs in
 vector envs.
 """
@@ -32,7 +34,8 @@ import numpy as np
 from gymnasium import spaces
 
 from nvs_envs.nvs.backends import make_backend
-from nvs_envs.nvs.base import SynthesisBackend, check_outputs
+from nvs_envs.nvs.base import SynthesisBackend, check_outputs, uses_static
+from nvs_envs.nvs.fused import static_view
 from nvs_envs.nvs.keyframes import KeyframeConfig, KeyframeSelector
 from nvs_envs.nvs.viewpoint import Viewpoint, ViewpointConfig, select_viewpoint
 
@@ -45,8 +48,9 @@ class NovelViewObservation(gym.ObservationWrapper, gym.utils.RecordConstructorAr
 
     Args:
         env: a desk env (any id of the suite, any obs_mode) with a Dict observation space.
-        backend: a registered backend name (``"warp"``, ``"render"``, ``"blank"``, ...) or a
-            backend callable ``(image, depth, K, rel_pose) -> (image, mask)``.
+        backend: a registered backend name (``"warp"``, ``"fused"``, ``"render"``, ``"blank"``, ...)
+            or a backend callable ``(image, depth, K, rel_pose) -> (image, mask)`` (see
+            :mod:`nvs_envs.nvs.base` for one that reads the static camera too).
         angle: ``"adaptive"`` or a fixed offset angle in degrees (overrides ``viewpoint.angle``).
         keyframes: True (default thresholds), False (synthesize every frame) or a KeyframeConfig.
         viewpoint: direction, sign, jitter and adaptive-angle parameters.
@@ -118,7 +122,9 @@ class NovelViewObservation(gym.ObservationWrapper, gym.utils.RecordConstructorAr
                 rendered, depth = unwrapped.render_named("gripper", depth=True)
                 rgb = observation.get("rgb_gripper", rendered)
             vp = select_viewpoint(depth, cam.cam_to_world, self._rng, self.viewpoint)
-            novel, mask = check_outputs(*self.backend(rgb, depth, cam.K, vp.relative_pose), self._shape)
+            extra = {"static": static_view(unwrapped, vp.cam_to_world, observation)} if uses_static(self.backend) \
+                else {}
+            novel, mask = check_outputs(*self.backend(rgb, depth, cam.K, vp.relative_pose, **extra), self._shape)
             self._last = (novel, mask.astype(np.uint8), vp)
         out = dict(observation)
         if self._keyframe or self.non_keyframe == "last":
