@@ -10,7 +10,8 @@ training windows never cross annotations; ``reset()`` clears everything.
 
 The w/o PD variant encodes the synthesized view: ``obs["rgb_novel"]`` when the env is wrapped
 with :class:`nvs_envs.nvs.NovelViewObservation`, otherwise the agent synthesizes it itself
-with such a wrapper over ``env`` (warp backend, keyframes, the angle setting of training).
+with such a wrapper over ``env`` (keyframes, the angle and backend settings of training, or
+the backend given to ``load_agent``: ``warp`` or ``fused``).
 """
 
 from __future__ import annotations
@@ -35,7 +36,8 @@ class PolicyAgent:
     """A model, its stats and a language encoder behind ``reset()`` / ``act(obs)``."""
 
     def __init__(self, model: PolicyModel, stats: Stats, language: Any, env: Any = None,
-                 device: str | None = None, seed: int = 0, variant: str = "") -> None:
+                 device: str | None = None, seed: int = 0, variant: str = "",
+                 novel_backend: str | None = None) -> None:
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()
         self.stats = stats
@@ -45,6 +47,7 @@ class PolicyAgent:
         self.sizes = model.image_sizes()
         self._env = env
         self._nvs = None
+        self.novel_backend = novel_backend or getattr(model.config, "novel_backend", None)  # w/o PD's synthesis
         self.seed(seed)
         self._history: deque[torch.Tensor] = deque(maxlen=model.context)
         self._memory: dict[str, Any] = {}
@@ -56,8 +59,8 @@ class PolicyAgent:
         if "rgb_novel" in self.keys and self._env is not None:
             from nvs_envs.nvs import NovelViewObservation
 
-            self._nvs = NovelViewObservation(self._env, backend="warp", angle=self.model.config.novel_angle,
-                                             seed=seed)
+            self._nvs = NovelViewObservation(self._env, backend=self.novel_backend,
+                                             angle=self.model.config.novel_angle, seed=seed)
 
     def reset(self) -> None:
         """Forget the buffer, the model's episode state and the instruction."""
@@ -102,15 +105,18 @@ class PolicyAgent:
 
 
 def load_agent(path: str | Path, env: Any = None, *, language: Any = None, device: str | None = None,
-               seed: int = 0) -> PolicyAgent:
-    """The agent of a checkpoint written by ``nvs-train`` (CheckpointError for another file or version)."""
+               seed: int = 0, novel_backend: str | None = None) -> PolicyAgent:
+    """The agent of a checkpoint written by ``nvs-train`` (CheckpointError for another file or version).
+
+    ``novel_backend`` replaces the checkpoint's synthesis backend of w/o PD (``warp``, ``fused``).
+    """
     payload = load_checkpoint(path)
     if language is None:
         from nvs_agents.language import shared_encoder
 
         language = shared_encoder()
     return PolicyAgent(build_model(payload), Stats.from_dict(payload["stats"]), language, env, device, seed,
-                       payload.get("variant", ""))
+                       payload.get("variant", ""), novel_backend)
 
 
 def checkpoint_obs_mode(path: str | Path) -> str:

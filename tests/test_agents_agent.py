@@ -82,6 +82,24 @@ def test_no_pd_synthesizes_when_the_env_is_not_wrapped(env):
         blind.act(obs)
 
 
+def test_no_pd_synthesizes_with_the_backend_of_its_config_or_the_one_given(env):
+    torch.manual_seed(0)
+    model = make_model("nvspolicy_no_pd", ffn=256, novel_backend="fused")
+    agent = PolicyAgent(model, STATS, FakeLanguage(), env, seed=2)
+    own = _run(agent, env, 3, seed=2)
+    via_wrapper = _run(PolicyAgent(model, STATS, FakeLanguage(), None),
+                       NovelViewObservation(env, backend="fused"), 3, seed=2)
+    np.testing.assert_allclose(own, via_wrapper, atol=1e-5)
+    fused_agent = PolicyAgent(model, STATS, FakeLanguage(), env, seed=2)
+    warp_agent = PolicyAgent(model, STATS, FakeLanguage(), env, seed=2, novel_backend="warp")
+    assert fused_agent.novel_backend == "fused" and warp_agent.novel_backend == "warp"
+    obs, _ = env.reset(seed=2)
+    fused_view, warp_view = (a._nvs.observation(obs)["rgb_novel"] for a in (fused_agent, warp_agent))
+    assert not np.array_equal(fused_view, warp_view)  # the same viewpoint stream, another synthesis
+    with pytest.raises(ValueError, match="novel_backend"):
+        make_model("nvspolicy_no_pd", novel_backend="")
+
+
 def test_hulc_replans_and_the_student_acts(env):
     torch.manual_seed(0)
     model = make_model("hulc", replan_every=5, window=8)

@@ -227,14 +227,19 @@ def test_collect_episode_records_and_labels():
         assert np.all(led[a.start:a.stop] == led[a.start]) and (a.stop == n or led[a.stop] != led[a.start])
 
 
-def test_depth_and_novel_view_recording(tmp_path):
-    config = CollectConfig(**{**TINY.__dict__, "depth": True, "novel_view": True, "tasks_per_episode": 1})
+@pytest.mark.parametrize("backend", ["warp", "fused"])
+def test_depth_and_novel_view_recording(tmp_path, backend):
+    config = CollectConfig(**{**TINY.__dict__, "depth": True, "novel_view": True, "novel_backend": backend,
+                              "tasks_per_episode": 1})
     collect(config, tmp_path / "d.h5", episodes=1, expert_factory=ButtonPresser, progress=False)
     with open_dataset(tmp_path / "d.h5") as ds:
         assert ds.has_depth and ds.has_novel
+        assert ds.config.get("novel_backend", "warp") == backend  # the default is left out of the file's config
         w = ds.window(0, ds.n_frames)
         assert w["depth_static"].dtype == np.float32 and 0.5 < float(w["depth_static"].min()) < 10.0
         assert w["rgb_novel"][0].any() and np.all(w["novel_theta"] > 0)  # frame 0 is a keyframe
+    with pytest.raises(ValueError, match="unknown novel_backend 'genwarp'"):
+        CollectConfig(novel_view=True, novel_backend="genwarp")
 
 
 def test_a_noisy_expert_records_its_clean_actions_beside_the_executed_ones(tmp_path):
@@ -472,6 +477,10 @@ def test_cli_collects_resumes_and_reports_errors(tmp_path, capsys):
         cli_main(["--out", str(bad), "--episodes", "1"])
     with pytest.raises(SystemExit, match="unknown scene"):
         cli_main(["--out", str(tmp_path / "x.h5"), "--episodes", "1", "--scenes", "E"])
+    with pytest.raises(SystemExit, match="unknown novel_backend 'genwarp'"):
+        cli_main(["--out", str(tmp_path / "x.h5"), "--episodes", "1", "--novel-view", "--novel-backend", "genwarp"])
+    with pytest.raises(SystemExit, match="novel_backend 'fused' needs the novel views"):
+        cli_main(["--out", str(tmp_path / "x.h5"), "--episodes", "1", "--novel-backend", "fused"])
     cli_main(["replay", str(out)])
     assert "max |error| over the episodes: 0" in capsys.readouterr().out
 

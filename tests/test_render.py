@@ -87,3 +87,19 @@ def test_render_cli(tmp_path, capsys):
     assert "now 1 episodes" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="image_size must be from 16"):
         cli_main(["render", str(src), str(tmp_path / "r2.h5"), "--image-size", "8", "--no-progress"])
+
+
+def test_render_adds_novel_views_of_the_backend_asked_for(tmp_path):
+    src = _state_only(tmp_path, episodes=1)
+    cli_main(["render", str(src), str(tmp_path / "fused.h5"), "--image-size", "20", "--novel-view",
+              "--novel-backend", "fused",
+              "--no-progress"])
+    with open_dataset(tmp_path / "fused.h5") as ds:
+        assert ds.has_novel and ds.config["novel_backend"] == "fused"
+        novel = ds.read("rgb_novel", 0, ds.n_frames)
+        assert novel.shape[1:] == (20, 20, 3) and novel[0].std() > 10  # frame 0 is a keyframe
+    rendered = render_dataset(src, tmp_path / "warp.h5", RenderConfig(image_size=20, novel_view=True), progress=False)
+    with open_dataset(rendered.path) as ds:
+        assert ds.has_novel and "novel_backend" not in ds.config  # the default is left out
+    with pytest.raises(ValueError, match="unknown novel_backend 'genwarp'"):
+        RenderConfig(novel_view=True, novel_backend="genwarp")

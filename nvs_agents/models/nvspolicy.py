@@ -19,8 +19,9 @@ image (blank on non-keyframes, as in the paper). The VAE is trained first and fr
 Ablations (``config``): ``disentangled=False`` (w/o FD) swaps the VAE for the plain three-conv
 encoder, trained end to end, whose one feature serves as both s and r (the student then
 regresses it); ``novel_source="synthesis"`` (w/o PD) encodes ``rgb_novel`` from the novel-view
-wrapper at inference instead of asking the student; ``novel_source="zeros"`` (w/o NS) feeds
-the encoding of an all-zero image, in training and at inference.
+wrapper (backend ``novel_backend``: ``warp`` or ``fused``) at inference instead of asking the
+student; ``novel_source="zeros"`` (w/o NS) feeds the encoding of an all-zero image, in
+training and at inference.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ class NVSPolicyConfig:
     disentangled: bool = True  # False: w/o FD
     novel_source: str = "student"  # "synthesis": w/o PD; "zeros": w/o NS
     novel_angle: float | str = "adaptive"  # the novel-view setting of the data (and of w/o PD's wrapper)
+    novel_backend: str = "warp"  # the synthesis backend of the data (and of w/o PD's wrapper): "warp", "fused"
     vae: VAEConfig = field(default_factory=VAEConfig)
     plain: ConvEncoderConfig = field(default_factory=ConvEncoderConfig)  # the w/o FD encoder
     lang_dim: int = 384
@@ -68,6 +70,8 @@ class NVSPolicyConfig:
     def __post_init__(self) -> None:
         if self.novel_source not in NOVEL_SOURCES:
             raise ValueError(f"unknown novel_source {self.novel_source!r}; valid: {', '.join(NOVEL_SOURCES)}")
+        if not isinstance(self.novel_backend, str) or not self.novel_backend:
+            raise ValueError(f"novel_backend must be a backend name, got {self.novel_backend!r}")
         if self.window < 1 or self.d_model % self.heads or self.selector_dim % self.heads:
             raise ValueError(f"window must be >= 1 and heads must divide d_model and selector_dim: {self}")
         if not self.disentangled and self.plain.image_size != self.vae.image_size:

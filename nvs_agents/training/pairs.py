@@ -32,8 +32,12 @@ def _static_pair(env: Any, rng: np.random.Generator, viewpoint: Any) -> tuple[np
 
 def collect_view_pairs(data: WindowDataset, store: Any, n_pairs: int, rng: np.random.Generator, size: int,
                        angle: float | str = "adaptive", static_fraction: float = 0.5,
-                       progress: bool = True) -> np.ndarray:
-    """(n_pairs, 2, size, size, 3) uint8 clean view pairs (see the module docstring)."""
+                       progress: bool = True, backend: str | None = None) -> np.ndarray:
+    """(n_pairs, 2, size, size, 3) uint8 clean view pairs (see the module docstring).
+
+    ``backend`` (``"warp"``, ``"fused"``, ...) synthesizes the wrist pairs' novel views instead
+    of rendering them (:func:`nvs_envs.nvs.make_view_pair`); the static pairs stay rendered.
+    """
     from nvs_envs.envs.desk_env import DeskEnv
     from nvs_envs.nvs import ViewpointConfig, make_view_pair
 
@@ -54,7 +58,7 @@ def collect_view_pairs(data: WindowDataset, store: Any, n_pairs: int, rng: np.ra
             if rng.random() < static_fraction:
                 a, b = _static_pair(env, rng, viewpoint)
             else:
-                pair = make_view_pair(env, rng, viewpoint)
+                pair = make_view_pair(env, rng, viewpoint, backend=backend)
                 a, b = pair.wrist_clean, pair.novel_clean
             out[i, 0], out[i, 1] = resize_images(a, size), resize_images(b, size)
     finally:

@@ -223,20 +223,25 @@ def _encode_frames(model: PolicyModel, data: WindowDataset, device: torch.device
         data.drop_frames(key)
 
 
-def _novel_angle(store: Store) -> float | str:
-    """The novel-view angle setting recorded in the dataset's collection config, else ``adaptive``."""
+def _collection_config(store: Store) -> dict[str, Any]:
+    """The dataset's collection config as a dict ({} if it has none or it does not parse)."""
     config = getattr(store, "config", None)
     if isinstance(config, str):
         try:
             config = json.loads(config)
         except json.JSONDecodeError:
             config = None
-    if isinstance(config, dict):
-        for key in ("novel_angle", "angle"):
-            if key in config:
-                return config[key]
-        if isinstance(config.get("novel"), dict) and "angle" in config["novel"]:
-            return config["novel"]["angle"]
+    return config if isinstance(config, dict) else {}
+
+
+def _novel_angle(store: Store) -> float | str:
+    """The novel-view angle setting recorded in the dataset's collection config, else ``adaptive``."""
+    config = _collection_config(store)
+    for key in ("novel_angle", "angle"):
+        if key in config:
+            return config[key]
+    if isinstance(config.get("novel"), dict) and "angle" in config["novel"]:
+        return config["novel"]["angle"]
     return "adaptive"
 
 
@@ -249,8 +254,8 @@ def train(data: str | Path | Store, variant: str, preset: str = "smoke", seed: i
 
     ``data`` is a dataset path or an open store; ``language`` embeds phrasings (default: the
     shared MiniLM encoder); ``model_overrides`` change config fields of a fresh model (e.g.
-    ``novel_angle``; by default it is read from the dataset's collection config); ``scenes``
-    restricts training to episodes of those scenes (a resumed run keeps its own); ``vae_from``
+    ``novel_angle``, ``novel_backend``; by default they are read from the dataset's collection
+    config); ``scenes`` restricts training to episodes of those scenes (a resumed run keeps its own); ``vae_from``
     is the checkpoint of a run with the same VAE config whose trained VAE a fresh run starts
     from instead of its own VAE stage (the NVSPolicy ablations that keep the VAE share one).
     """
@@ -276,6 +281,9 @@ def train(data: str | Path | Store, variant: str, preset: str = "smoke", seed: i
         overrides = dict(model_overrides or {})
         if VARIANTS[variant][0].name == "nvspolicy":
             overrides.setdefault("novel_angle", _novel_angle(store))
+            collected = _collection_config(store)
+            if "novel_backend" in collected:  # the backend that synthesized the data's novel views
+                overrides.setdefault("novel_backend", collected["novel_backend"])
         model = make_model(variant, **overrides)
     model.to(dev)
     if vae_from is not None and payload is None:

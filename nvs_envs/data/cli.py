@@ -39,7 +39,10 @@ def _collect_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output .h5 file (resumed if it exists)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--depth", action="store_true", help="also record depth_static / depth_gripper")
-    p.add_argument("--novel-view", action="store_true", help="also record rgb_novel / novel_theta (warp backend)")
+    p.add_argument("--novel-view", action="store_true", help="also record rgb_novel / novel_theta")
+    p.add_argument("--novel-backend", default=None, metavar="NAME",
+                   help="the novel views' synthesis backend: warp (the default; the wrist RGB-D only) or fused "
+                        "(the wrist and the static RGB-D)")
     p.add_argument("--image-size", type=int, default=None, metavar="N",
                    help="store the RGB images resized to N x N (e.g. 84, the models' input; default: as rendered)")
     p.add_argument("--state-only", action="store_true",
@@ -82,6 +85,8 @@ def _collect(argv: Sequence[str]) -> None:
 
     a = _collect_parser().parse_args(argv)
     kwargs = {} if a.max_episode_steps is None else {"max_episode_steps": a.max_episode_steps}
+    if a.novel_backend is not None:
+        kwargs["novel_backend"] = a.novel_backend
     config = CollectConfig(scenes=tuple(s.strip() for s in a.scenes.split(",") if s.strip()), seed=a.seed,
                            depth=a.depth, novel_view=a.novel_view, tasks_per_episode=a.tasks_per_episode,
                            tasks=None if a.tasks is None else tuple(t.strip() for t in a.tasks.split(",")),
@@ -108,14 +113,17 @@ def _render(argv: Sequence[str]) -> None:
     p.add_argument("out", help="output .h5 file (resumed if it exists)")
     p.add_argument("--image-size", type=int, default=84, metavar="N",
                    help="store the RGB images resized to N x N (default 84; 0: as rendered)")
-    p.add_argument("--novel-view", action="store_true", help="also render rgb_novel / novel_theta (warp backend)")
+    p.add_argument("--novel-view", action="store_true", help="also render rgb_novel / novel_theta")
+    p.add_argument("--novel-backend", default=None, metavar="NAME",
+                   help="the novel views' synthesis backend: warp (the default) or fused")
     p.add_argument("--depth", action="store_true", help="also store depth (needs --image-size 0)")
     p.add_argument("--episodes", type=int, default=None, help="render only the first N episodes")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--compression", choices=COMPRESSIONS, default="lzf")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
-    config = RenderConfig(image_size=a.image_size or None, novel_view=a.novel_view, depth=a.depth)
+    config = RenderConfig(image_size=a.image_size or None, novel_view=a.novel_view, depth=a.depth,
+                          **({"novel_backend": a.novel_backend} if a.novel_backend is not None else {}))
     try:
         s = render_dataset(a.dataset, a.out, config, episodes=a.episodes, workers=a.workers,
                            compression=a.compression, progress=not a.no_progress)

@@ -39,9 +39,27 @@ from nvs_envs.provenance import package_version
 from nvs_envs.scene.variants import SCENES
 from nvs_envs.tasks import TASK_NAMES, feasible_tasks, get_task, sample_phrasing, symbolic_state
 
+NOVEL_BACKEND = "warp"  # the default synthesis backend of the novel views
 MAX_RESETS = 100  # random starts tried for one where a task of the pool is feasible
 MAX_CYCLES_PER_DEMO = 3  # a per-task run gives up after this many cycles over the tasks per demonstration asked
 ExpertFactory = Callable[..., Any]  # (task, env, rng, config) -> object with act() and done
+
+
+def check_novel_backend(name: str, novel_view: bool) -> None:
+    """ValueError unless ``name`` is a registered synthesis backend, and the default where no novel
+    view is recorded (a backend asked for would otherwise do nothing; checked before any work starts)."""
+    from nvs_envs.nvs import available_backends
+
+    if name not in available_backends():
+        raise ValueError(f"unknown novel_backend {name!r}; available: {', '.join(available_backends())}")
+    if name != NOVEL_BACKEND and not novel_view:
+        raise ValueError(f"novel_backend {name!r} needs the novel views recorded (novel_view, --novel-view)")
+
+
+def novel_backend_entry(novel_view: bool, backend: str) -> dict[str, str]:
+    """A file config's entry for the novel views' backend: none without novel views or for the
+    default, so that files written before the entry existed still resume."""
+    return {"novel_backend": backend} if novel_view and backend != NOVEL_BACKEND else {}
 
 
 @dataclass(frozen=True)
@@ -51,7 +69,8 @@ class CollectConfig:
     scenes: tuple[str, ...] = ("D",)  # episodes go round-robin over these
     seed: int = 0
     depth: bool = False  # record depth_static / depth_gripper (obs_mode rgbd)
-    novel_view: bool = False  # record rgb_novel / novel_theta (NovelViewObservation, warp backend)
+    novel_view: bool = False  # record rgb_novel / novel_theta (NovelViewObservation)
+    novel_backend: str = NOVEL_BACKEND  # the synthesis backend of the novel views ("fused", any registered)
     tasks_per_episode: int = 6  # subtask attempts per episode
     max_episode_steps: int = 6 * EP_LEN  # step budget of one episode
     subtask_steps: int = EP_LEN  # steps one attempt may take
@@ -77,6 +96,7 @@ class CollectConfig:
         if self.image_size is not None and not self.images:
             raise ValueError("image_size needs the camera images (images=True)")
         check_image_size(self.image_size, self.depth)
+        check_novel_backend(self.novel_backend, self.novel_view)
         if self.done_patience < 0:
             raise ValueError(f"done_patience must be >= 0, got {self.done_patience}")
         if self.tasks is not None:
@@ -93,6 +113,8 @@ class CollectConfig:
         out["tasks"] = None if self.tasks is None else list(self.tasks)
         if self.image_size is None:  # absent, so that files written before the field existed still resume
             del out["image_size"]
+        del out["novel_backend"]
+        out.update(novel_backend_entry(self.novel_view, self.novel_backend))
         return out
 
 
@@ -119,20 +141,21 @@ def episode_seeds(seed: int, index: int) -> tuple[int, np.random.Generator]:
     return int(env_ss.generate_state(1, np.uint32)[0]), np.random.default_rng(rng_ss)
 
 
-_ENVS: dict[tuple[str, bool, bool, bool], Any] = {}  # one env per (scene, depth, novel, images) in each process
+_ENVS: dict[tuple[str, bool, str | None, bool], Any] = {}  # one env per (scene, depth, novel, images) in each process
 
 
-def _env(scene: str, depth: bool, novel: bool, images: bool):
+def _env(scene: str, depth: bool, novel: str | None, images: bool):
+    """The process's env of a scene, obs mode and novel-view backend (None: no novel view)."""
     key = (scene, depth, novel, images)
     if key not in _ENVS:
         from nvs_envs.envs.desk_env import DeskEnv
 
         obs_mode = "rgbd" if depth else "rgb" if images else "state"
         env = DeskEnv(scene=scene, obs_mode=obs_mode, language=False)
-        if novel:
+        if novel is not None:
             from nvs_envs.nvs import NovelViewObservation
 
-            env = NovelViewObservation(env, backend="warp")
+            env = NovelViewObservation(env, backend=novel)
         _ENVS[key] = env
     return _ENVS[key]
 
@@ -189,7 +212,7 @@ def collect_episode(config: CollectConfig, index: int, expert_factory: ExpertFac
     expert_config = _expert_config(config)
     scene = config.scenes[index % len(config.scenes)]
     env_seed, rng = episode_seeds(config.seed, index)
-    env = _env(scene, config.depth, config.novel_view, config.images)
+    env = _env(scene, config.depth, config.novel_backend if config.novel_view else None, config.images)
     base = env.unwrapped
     sim = base.sim
     pool = TASK_NAMES if config.tasks is None else config.tasks

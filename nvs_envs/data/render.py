@@ -24,7 +24,9 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from nvs_envs.data.collector import _env, _worker_init, sized_frames
+from nvs_envs.data.collector import (
+    NOVEL_BACKEND, _env, _worker_init, check_novel_backend, novel_backend_entry, sized_frames,
+)
 from nvs_envs.data.replay import unpack_state
 from nvs_envs.data.store import (
     CLEAN_KEYS, DatasetError, DatasetWriter, PlayDataset, check_image_size, open_dataset,
@@ -39,11 +41,13 @@ class RenderConfig:
     """What to render for every frame; stored in the output file and checked on resume."""
 
     image_size: int | None = 84  # square side of the stored RGB images (None: as rendered)
-    novel_view: bool = False  # also rgb_novel / novel_theta (NovelViewObservation, warp backend)
+    novel_view: bool = False  # also rgb_novel / novel_theta (NovelViewObservation)
     depth: bool = False  # also depth_static / depth_gripper (only with image_size None)
+    novel_backend: str = NOVEL_BACKEND  # the synthesis backend of the novel views ("fused", any registered)
 
     def __post_init__(self) -> None:
         check_image_size(self.image_size, self.depth)
+        check_novel_backend(self.novel_backend, self.novel_view)
 
 
 def render_episode(src: PlayDataset, episode: int, config: RenderConfig) -> dict[str, np.ndarray]:
@@ -54,7 +58,7 @@ def render_episode(src: PlayDataset, episode: int, config: RenderConfig) -> dict
         raise DatasetError(f"{src.path}: episode {episode} has no start state (imported or older data), so its "
                            "states cannot be replayed exactly to render them")
     record = src.window(ep.start, ep.stop)
-    env = _env(ep.scene, config.depth, config.novel_view, True)
+    env = _env(ep.scene, config.depth, config.novel_backend if config.novel_view else None, True)
     obs, info = env.reset(options={"sim_state": unpack_state(packed)})
     image_keys = [k for k in ("rgb_static", "rgb_gripper", "depth_static", "depth_gripper", "rgb_novel")
                   if k in obs]
@@ -120,7 +124,8 @@ def render_dataset(src: str | os.PathLike, out: str | os.PathLike, config: Rende
     file_config = {**source.config, "images": True, "image_size": config.image_size, "depth": config.depth,
                    "novel_view": config.novel_view, "mujoco": package_version("mujoco"),
                    "rendered_from": {"source": Path(src).name, "frames": source.n_frames,
-                                     "mujoco": source.config.get("mujoco")}}
+                                     "mujoco": source.config.get("mujoco")},
+                   **novel_backend_entry(config.novel_view, config.novel_backend)}
     writer = DatasetWriter(out, file_config, depth=config.depth, novel=config.novel_view, images=True,
                            clean=all(k in source.keys for k in CLEAN_KEYS), compression=compression,
                            image_size=config.image_size)
