@@ -11,7 +11,7 @@ from agents_fakes import FakeLanguage  # noqa: E402
 
 from nvs_agents.agent import load_agent  # noqa: E402
 from nvs_agents.models import make_model  # noqa: E402
-from nvs_agents.models.state import STATE_FEATURES, command_lag, state_features  # noqa: E402
+from nvs_agents.models.state import BLOCK_FEATURES, STATE_FEATURES, block_features, command_lag, state_features  # noqa: E402
 from nvs_agents.training.state_data import StateDataset  # noqa: E402
 from nvs_agents.training.trainer import train  # noqa: E402
 from nvs_envs.benchmark.tasks_eval import TaskEvalConfig, evaluate_tasks  # noqa: E402
@@ -31,6 +31,22 @@ def test_angles_enter_as_sine_and_cosine():
     fa, fc = state_features(a, b), state_features(c, d)
     assert fa.shape == (STATE_FEATURES,) and torch.allclose(fa, fc, atol=1e-5)
     assert not torch.allclose(state_features(robot, scene), fa, atol=0.5)
+
+
+def test_block_features_are_where_each_block_is_from_the_hand():
+    rng = np.random.default_rng(0)
+    robot, scene = rng.normal(size=15), rng.normal(size=24)
+    moved_robot, moved_scene = robot.copy(), scene.copy()
+    moved_robot[:3] += [0.1, -0.2, 0.05]  # hand and blocks shifted together ...
+    for i in range(3):
+        moved_scene[6 + 6 * i:9 + 6 * i] += [0.1, -0.2, 0.05]
+    moved_robot[5] += 0.3  # ... and turned together about z
+    moved_scene[[11, 17, 23]] += 0.3
+    f, g = block_features(robot, scene), block_features(moved_robot, moved_scene)
+    assert f.shape == (BLOCK_FEATURES,) and torch.allclose(f, g, atol=1e-5)
+    np.testing.assert_allclose(f[:3].numpy(), scene[6:9] - robot[:3], atol=1e-6)  # the red block's offset
+    moved_scene[6] += 0.01  # one block moved alone: its offset changes by as much
+    np.testing.assert_allclose((block_features(moved_robot, moved_scene) - g)[:3].numpy(), [0.01, 0, 0], atol=1e-6)
 
 
 def test_the_command_lag_is_how_far_the_controllers_target_leads_the_hand():

@@ -26,7 +26,7 @@ from nvs_agents.models.heads import ARM_DIMS, ActionHead, MixtureConfig, masked_
 from nvs_envs import EP_LEN
 from nvs_envs.control import ControlConfig
 from nvs_envs.rotations import wrap_angle
-from nvs_envs.state import ROBOT_OBS_DIM, SCENE_OBS_DIM, TCP_EULER
+from nvs_envs.state import ROBOT_OBS_DIM, SCENE_OBS_DIM, TCP_EULER, TCP_POS
 
 BLOCK_EULERS = tuple(slice(9 + 6 * i, 12 + 6 * i) for i in range(3))  # scene_obs: each block's Euler xyz
 
@@ -44,6 +44,20 @@ def state_features(robot_obs: np.ndarray | torch.Tensor, scene_obs: np.ndarray |
 
 
 STATE_FEATURES = ROBOT_OBS_DIM + SCENE_OBS_DIM + 12  # 12 angles gain a second (sin, cos) entry
+BLOCK_FEATURES = 3 * 5  # per block: its offset from the TCP and the (sin, cos) of its yaw relative to the TCP's
+
+
+def block_features(robot_obs: np.ndarray | torch.Tensor, scene_obs: np.ndarray | torch.Tensor) -> torch.Tensor:
+    """(..., 15) features of where each block is from the hand: its position minus the TCP's and the
+    sine and cosine of its yaw minus the TCP's (a grasp is placed by these, not by absolute poses)."""
+    robot = torch.as_tensor(robot_obs, dtype=torch.float32)
+    scene = torch.as_tensor(scene_obs, dtype=torch.float32)
+    tcp, tcp_yaw = robot[..., TCP_POS], robot[..., TCP_EULER.stop - 1:TCP_EULER.stop]
+    offsets = torch.cat([scene[..., s.start - 3:s.start] - tcp for s in BLOCK_EULERS], dim=-1)
+    yaws = torch.cat([scene[..., s.stop - 1:s.stop] for s in BLOCK_EULERS], dim=-1) - tcp_yaw
+    return torch.cat([offsets, torch.sin(yaws), torch.cos(yaws)], dim=-1)
+
+
 HEADS = ("l1", "mixture")
 MIXTURE_WIDTH = 128  # features per chunk step fed to the mixture head
 _STEPS = np.array([ControlConfig.pos_step] * 3 + [ControlConfig.rot_step] * 3, np.float32)
@@ -75,6 +89,7 @@ class StatePolicyConfig:
     ensemble_decay: float = 0.1  # temporal ensembling weight exp(-decay * age) of older chunks' predictions
     previous_action: bool = True  # read the action sent at the previous step (zeros at an instruction's first)
     command_lag: bool = True  # read how far the hand trails the actions sent since the instruction
+    relative_blocks: bool = False  # also read each block's offset and yaw from the hand (see block_features)
     time_input: bool = True  # read the steps since the instruction (as a fraction of EP_LEN)
     gripper_weight: float = 0.1  # of the gripper's logistic loss against the arm's L1 (the l1 head)
     head: str = "mixture"  # "mixture": the logistic-mixture head of the image models (its mode); "l1": L1 regression
@@ -95,7 +110,8 @@ class StatePolicy(PolicyModel):
     def __init__(self, config: StatePolicyConfig = StatePolicyConfig()) -> None:
         super().__init__(config)
         c = config
-        self.in_dim = STATE_FEATURES + 7 * c.previous_action + 6 * c.command_lag + c.time_input
+        self.in_dim = (STATE_FEATURES + BLOCK_FEATURES * c.relative_blocks + 7 * c.previous_action
+                       + 6 * c.command_lag + c.time_input)
         self.register_buffer("feat_mean", torch.zeros(self.in_dim))
         self.register_buffer("feat_std", torch.ones(self.in_dim))
         layers: list[nn.Module] = []
@@ -130,6 +146,8 @@ class StatePolicy(PolicyModel):
                lag: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """(B, in_dim) unnormalised inputs from state, previous action, command lag and steps since the instruction."""
         parts = [state_features(robot_obs, scene_obs)]
+        if self.config.relative_blocks:
+            parts.append(block_features(robot_obs, scene_obs))
         if self.config.previous_action:
             parts.append(prev_action.float())
         if self.config.command_lag:
