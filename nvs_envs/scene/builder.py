@@ -1,6 +1,6 @@
 """Compose the desk MJCF, a scene variant and the Panda into one ``MjModel``.
 
-``assets/desk.xml`` holds the movable parts (drawer, door, button, switch, lights, blocks),
+``nvs_envs/assets/desk.xml`` holds the movable parts (drawer, door, button, switch, lights, blocks),
 materials and cameras; this module moves them to the variant's positions, adds the static
 desk boxes whose layout depends on the scene, and attaches the robot at CALVIN's base pose.
 """

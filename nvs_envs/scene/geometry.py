@@ -2,7 +2,7 @@
 reset sampler and the experts.
 
 :data:`DESK` holds the static desk that all four scenes share (what differs per scene is in
-:class:`~nvs_envs.scene.variants.SceneVariant`) and the few sizes of ``assets/desk.xml``'s
+:class:`~nvs_envs.scene.variants.SceneVariant`) and the few sizes of ``nvs_envs/assets/desk.xml``'s
 movable parts that other modules reason about (``tests/test_geometry.py`` checks those against
 the compiled model). :data:`HAND` is the Panda hand in the TCP frame as the experts see it.
 """
@@ -30,7 +30,7 @@ class DeskGeometry:
     top_plate_front_y: float = 0.15  # the top plate is shallow over the compartments: a hand reaches in from above
     cabinet_top: tuple[float, float] = (0.612, 0.628)  # the top plate's underside and top
     divider_half: float = 0.005  # half the wall between the two compartments
-    # parts of assets/desk.xml
+    # parts of nvs_envs/assets/desk.xml
     drawer_floor_z: float = 0.28  # top of the tray's bottom: a block centre between it and the work surface is inside
     drawer_half_width: float = 0.22  # the tray spans drawer_x -+ this
     drawer_inner_from_handle: float = 0.05  # from the drawer handle's centre back to the front wall's inner face
