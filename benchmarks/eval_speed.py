@@ -18,8 +18,8 @@ import tempfile
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from nvs_envs.benchmark import EvalConfig, evaluate  # noqa: E402
 from nvs_envs.envs.desk_env import OBS_MODES  # noqa: E402
+from nvs_envs.evaluation import EvalConfig, evaluate  # noqa: E402
 
 
 def _expert_available() -> bool:

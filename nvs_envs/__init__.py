@@ -5,7 +5,7 @@ Importing the package registers the env ids (Gymnasium 1.x has no plugin entry p
 task for single-task RL, e.g. ``nvs_envs/OpenDrawer-v0``. All take ``scene`` ("A".."D"),
 ``obs_mode`` ("rgb", "rgbd", "state") and ``render_mode="rgb_array"``. ``nvs_envs/DeskChain-v0``
 is the long-horizon evaluation (one 5-task chain per episode, see
-:mod:`nvs_envs.benchmark.chain_env`).
+:mod:`nvs_envs.evaluation.chain_env`).
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ def env_ids() -> list[str]:
 
 def _register() -> None:
     if "nvs_envs/DeskChain-v0" not in registry:  # terminates and truncates itself, per subtask
-        register(id="nvs_envs/DeskChain-v0", entry_point="nvs_envs.benchmark.chain_env:DeskChainEnv")
+        register(id="nvs_envs/DeskChain-v0", entry_point="nvs_envs.evaluation.chain_env:DeskChainEnv")
     if "nvs_envs/Desk-v0" not in registry:
         register(id="nvs_envs/Desk-v0", entry_point="nvs_envs.envs.desk_env:DeskEnv", max_episode_steps=EP_LEN)
     for task in TASK_NAMES:

@@ -14,9 +14,9 @@ from nvs_agents.models import make_model  # noqa: E402
 from nvs_agents.models.state import BLOCK_FEATURES, STATE_FEATURES, block_features, command_lag, state_features  # noqa: E402
 from nvs_agents.training.state_data import StateDataset  # noqa: E402
 from nvs_agents.training.trainer import train  # noqa: E402
-from nvs_envs.benchmark.tasks_eval import TaskEvalConfig, evaluate_tasks  # noqa: E402
 from nvs_envs.data import open_dataset  # noqa: E402
 from nvs_envs.data.collector import CollectConfig, collect  # noqa: E402
+from nvs_envs.evaluation.tasks_eval import TaskEvalConfig, evaluate_tasks  # noqa: E402
 from nvs_envs.tasks.language import train_phrasings  # noqa: E402
 
 torch.set_num_threads(1)

@@ -27,15 +27,15 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import nvs_envs  # noqa: F401 - registers the env ids
-from nvs_envs.benchmark import (
+from nvs_envs.evaluation import (
     NUM_CHAINS, AgentSource, CallableAgent, DeskChainEnv, EvalConfig, RandomAgent, SB3Agent, chain_seed,
     chains_digest, check_agent_spec, compare_table, eval_scene_obs, evaluate, sample_chains, summarize,
 )
-from nvs_envs.benchmark import agents as agents_module
-from nvs_envs.benchmark import cli, sequences
-from nvs_envs.benchmark.agents import default_obs_mode, load_checkpoint_agent
-from nvs_envs.benchmark.eval_reset import SETTLE_STEPS, YAW_RANGE
-from nvs_envs.benchmark.runner import NVS_WRAPPER, ResultStore, load_records
+from nvs_envs.evaluation import agents as agents_module
+from nvs_envs.evaluation import cli, sequences
+from nvs_envs.evaluation.agents import default_obs_mode, load_checkpoint_agent
+from nvs_envs.evaluation.eval_reset import SETTLE_STEPS, YAW_RANGE
+from nvs_envs.evaluation.runner import NVS_WRAPPER, ResultStore, load_records
 from nvs_envs.scene.variants import BLOCKS, SCENES
 from nvs_envs.state import block_slice
 from nvs_envs.tasks import (
@@ -374,7 +374,7 @@ def test_a_chain_that_always_kills_its_worker_is_recorded_as_failed(tmp_path, mo
 def test_resume_after_a_kill_neither_repeats_nor_loses_chains(tmp_path, monkeypatch):
     n, out = 8, tmp_path / "run"
     env = {**os.environ, "NVS_TEST_EXIT_AT": "5", "PYTHONPATH": os.pathsep.join([TESTS, os.environ.get("PYTHONPATH", "")])}
-    args = [sys.executable, "-m", "nvs_envs.benchmark.cli", "--agent", "test_benchmark:make_dying_agent",
+    args = [sys.executable, "-m", "nvs_envs.evaluation.cli", "--agent", "test_benchmark:make_dying_agent",
             "--num-chains", str(n), "--workers", "0", "--ep-len", "40", "--obs-mode", "state", "--out", str(out),
             "--no-progress"]
     proc = subprocess.run(args, env=env, capture_output=True, text=True, timeout=120)
@@ -399,7 +399,7 @@ def test_resume_after_a_kill_neither_repeats_nor_loses_chains(tmp_path, monkeypa
 def test_resume_after_sigkill_of_a_parallel_run(tmp_path):
     n, out = 40, tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([TESTS, os.environ.get("PYTHONPATH", "")])}
-    args = [sys.executable, "-m", "nvs_envs.benchmark.cli", "--agent", "test_benchmark:make_cheat_agent",
+    args = [sys.executable, "-m", "nvs_envs.evaluation.cli", "--agent", "test_benchmark:make_cheat_agent",
             "--num-chains", str(n), "--workers", "1", "--ep-len", "40", "--obs-mode", "state", "--out", str(out),
             "--no-progress"]
     proc = subprocess.Popen(args, env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)

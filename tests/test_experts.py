@@ -133,7 +133,7 @@ def test_expert_agent_reads_the_task_from_any_phrasing():
 def test_expert_chains_the_first_evaluation_sequences():
     """The expert as the evaluation's reference agent on the first 6 fixed chains of scene D
     (1000-chain figures: nvs-eval --agent expert)."""
-    from nvs_envs.benchmark.runner import EvalConfig, evaluate
+    from nvs_envs.evaluation.runner import EvalConfig, evaluate
 
     results = evaluate(EvalConfig(agent="expert", num_chains=6, scene="D", obs_mode="state"), workers=0,
                        progress=False)

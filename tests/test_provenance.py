@@ -9,9 +9,9 @@ from importlib import metadata
 import numpy as np
 import pytest
 
-from nvs_envs.benchmark import cli
-from nvs_envs.benchmark.runner import EvalConfig, evaluate
 from nvs_envs.data import DatasetError, DatasetWriter, open_dataset
+from nvs_envs.evaluation import cli
+from nvs_envs.evaluation.runner import EvalConfig, evaluate
 from nvs_envs.provenance import versions
 
 MUJOCO = metadata.version("mujoco")

@@ -6,9 +6,9 @@ import json
 
 import pytest
 
-from nvs_envs.benchmark import cli
-from nvs_envs.benchmark.agents import check_agent_spec, pretrained_path
-from nvs_envs.benchmark.tasks_eval import TaskEvalConfig, evaluate_tasks
+from nvs_envs.evaluation import cli
+from nvs_envs.evaluation.agents import check_agent_spec, pretrained_path
+from nvs_envs.evaluation.tasks_eval import TaskEvalConfig, evaluate_tasks
 
 TWO = ("turn_on_led", "open_drawer")
 

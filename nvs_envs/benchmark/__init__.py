@@ -1,16 +1,25 @@
-"""CALVIN's long-horizon evaluation on the desk: the fixed chains, the evaluation reset, the
-agent protocol, ``nvs_envs/DeskChain-v0``, the parallel resumable runner and its reports."""
+"""Deprecated alias of :mod:`nvs_envs.evaluation`, kept for one release.
 
-from nvs_envs.benchmark.agents import Agent, AgentSource, CallableAgent, RandomAgent, SB3Agent, check_agent_spec
-from nvs_envs.benchmark.chain_env import DeskChainEnv
-from nvs_envs.benchmark.eval_reset import eval_scene_obs
-from nvs_envs.benchmark.results import compare_table, format_table, success_rates, summarize
-from nvs_envs.benchmark.runner import NVS_WRAPPER, EvalConfig, WrapperSpec, chain_seed, evaluate, run_chain
-from nvs_envs.benchmark.sequences import CHAIN_LEN, NUM_CHAINS, Chain, chains_digest, sample_chains
+``nvs_envs.benchmark`` and its modules (``nvs_envs.benchmark.runner``, ``.agents``, ``.cli``, ...)
+are the very objects of ``nvs_envs.evaluation``; importing them warns once.
+"""
 
-__all__ = [
-    "CHAIN_LEN", "NUM_CHAINS", "NVS_WRAPPER", "Agent", "AgentSource", "CallableAgent", "Chain", "DeskChainEnv",
-    "EvalConfig", "RandomAgent", "SB3Agent", "WrapperSpec", "chain_seed", "chains_digest", "check_agent_spec",
-    "compare_table", "evaluate", "eval_scene_obs", "format_table", "run_chain", "sample_chains",
-    "success_rates", "summarize",
-]
+from __future__ import annotations
+
+import importlib
+import sys
+import warnings
+
+import nvs_envs.evaluation as _evaluation
+from nvs_envs.evaluation import *  # noqa: F403 - the old names are the new objects
+from nvs_envs.evaluation import __all__  # noqa: F401
+
+MODULES = ("agents", "chain_env", "cli", "eval_reset", "results", "runner", "sequences", "tasks_eval", "video")
+
+warnings.warn("nvs_envs.benchmark is deprecated and will be removed in the next release; "
+              "import nvs_envs.evaluation instead", DeprecationWarning, stacklevel=2)
+
+for _name in MODULES:
+    _module = importlib.import_module(f"{_evaluation.__name__}.{_name}")
+    sys.modules[f"{__name__}.{_name}"] = _module
+    globals()[_name] = _module

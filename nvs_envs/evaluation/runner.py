@@ -1,6 +1,6 @@
 """The long-horizon evaluation: chains run in worker processes, results that survive a kill.
 
-For each chain the env (:class:`~nvs_envs.benchmark.chain_env.DeskChainEnv` under the
+For each chain the env (:class:`~nvs_envs.evaluation.chain_env.DeskChainEnv` under the
 configured wrappers) is reset once; the agent is reset at each subtask, gets the subtask's
 instruction, and has ``ep_len`` steps; the chain stops at the first failure. Everything random
 in a chain (placement, phrasings, a stochastic agent) is seeded by :func:`chain_seed` of
@@ -34,13 +34,13 @@ import numpy as np
 from tqdm import tqdm
 
 from nvs_envs import EP_LEN
-from nvs_envs.benchmark.agents import BUILTIN_AGENTS, AgentSource, check_agent_spec
-from nvs_envs.benchmark.chain_env import DeskChainEnv
-from nvs_envs.benchmark.eval_reset import SETTLE_STEPS
-from nvs_envs.benchmark.results import plot_results, summarize
-from nvs_envs.benchmark.sequences import NUM_CHAINS, SEQUENCE_SEED, Chain, chains_digest, sample_chains
-from nvs_envs.benchmark.video import ChainVideo
 from nvs_envs.envs.desk_env import OBS_MODES
+from nvs_envs.evaluation.agents import BUILTIN_AGENTS, AgentSource, check_agent_spec
+from nvs_envs.evaluation.chain_env import DeskChainEnv
+from nvs_envs.evaluation.eval_reset import SETTLE_STEPS
+from nvs_envs.evaluation.results import plot_results, summarize
+from nvs_envs.evaluation.sequences import NUM_CHAINS, SEQUENCE_SEED, Chain, chains_digest, sample_chains
+from nvs_envs.evaluation.video import ChainVideo
 from nvs_envs.provenance import package_version, versions
 from nvs_envs.scene.variants import SCENES
 
@@ -161,7 +161,7 @@ def _check_action(action: Any, shape: tuple[int, ...]) -> tuple[np.ndarray | Non
 
 def run_chain(env: gym.Env, source: AgentSource, chain: Chain, config: EvalConfig,
               video: ChainVideo | None = None) -> dict[str, Any]:
-    """Run one chain; the record of :mod:`nvs_envs.benchmark.results`. Agent faults end it as failed."""
+    """Run one chain; the record of :mod:`nvs_envs.evaluation.results`. Agent faults end it as failed."""
     seed = chain_seed(config.seed, chain.index)
     record: dict[str, Any] = {"chain": chain.index, "state_index": chain.state_index, "tasks": list(chain.tasks),
                               "length": 0, "steps": [], "reason": None}

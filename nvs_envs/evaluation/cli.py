@@ -18,12 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from nvs_envs import EP_LEN
-from nvs_envs.benchmark.agents import BUILTIN_AGENTS, default_obs_mode
-from nvs_envs.benchmark.results import compare_table, format_table
-from nvs_envs.benchmark.runner import NVS_WRAPPER, PHRASINGS, EvalConfig, evaluate
-from nvs_envs.benchmark.sequences import NUM_CHAINS
-from nvs_envs.benchmark.tasks_eval import TaskEvalConfig, evaluate_tasks, format_tasks_table
 from nvs_envs.envs.desk_env import OBS_MODES
+from nvs_envs.evaluation.agents import BUILTIN_AGENTS, default_obs_mode
+from nvs_envs.evaluation.results import compare_table, format_table
+from nvs_envs.evaluation.runner import NVS_WRAPPER, PHRASINGS, EvalConfig, evaluate
+from nvs_envs.evaluation.sequences import NUM_CHAINS
+from nvs_envs.evaluation.tasks_eval import TaskEvalConfig, evaluate_tasks, format_tasks_table
 from nvs_envs.provenance import differing
 from nvs_envs.scene.variants import SCENES
 

@@ -24,12 +24,12 @@ import numpy as np
 from tqdm import tqdm
 
 from nvs_envs import EP_LEN
-from nvs_envs.benchmark.agents import AgentSource, check_agent_spec
-from nvs_envs.benchmark.runner import (
+from nvs_envs.envs.desk_env import DeskEnv
+from nvs_envs.evaluation.agents import AgentSource, check_agent_spec
+from nvs_envs.evaluation.runner import (
     WrapperSpec, _check_action, _fault, check_run_fields, check_stored_config, load_records, repair_tail,
     result_versions, single_thread_workers,
 )
-from nvs_envs.envs.desk_env import DeskEnv
 from nvs_envs.provenance import package_version
 from nvs_envs.tasks import TASK_NAMES
 

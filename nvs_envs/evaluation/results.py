@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from nvs_envs.benchmark.sequences import CHAIN_LEN
+from nvs_envs.evaluation.sequences import CHAIN_LEN
 
 
 def reason_kind(reason: str) -> str:

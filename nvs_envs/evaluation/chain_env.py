@@ -1,6 +1,6 @@
 """``nvs_envs/DeskChain-v0``: one evaluation chain per episode, the instruction advancing on success.
 
-``reset(seed=s, options={"chain": c})`` (``c`` a :class:`~nvs_envs.benchmark.sequences.Chain` or
+``reset(seed=s, options={"chain": c})`` (``c`` a :class:`~nvs_envs.evaluation.sequences.Chain` or
 an index into the 1000 protocol chains; drawn with the env's generator when absent) puts the
 desk in the chain's initial symbolic state with :func:`eval_scene_obs`, lets it settle for
 :data:`SETTLE_STEPS` still steps, and gives the first subtask's instruction (evaluation phrasing
@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 
 from nvs_envs import EP_LEN
-from nvs_envs.benchmark.eval_reset import SETTLE_STEPS, eval_scene_obs
-from nvs_envs.benchmark.sequences import NUM_CHAINS, Chain, sample_chains
 from nvs_envs.envs.desk_env import DeskEnv
+from nvs_envs.evaluation.eval_reset import SETTLE_STEPS, eval_scene_obs
+from nvs_envs.evaluation.sequences import NUM_CHAINS, Chain, sample_chains
 from nvs_envs.tasks import get_task, sample_phrasing
 
 CHAIN_OPTIONS = ("chain",)
