@@ -26,10 +26,10 @@ from tqdm import tqdm
 from nvs_envs import EP_LEN
 from nvs_envs.envs.desk_env import DeskEnv
 from nvs_envs.evaluation.agents import AgentSource, check_agent_spec
-from nvs_envs.evaluation.runner import (
-    WrapperSpec, _check_action, _fault, check_run_fields, check_stored_config, load_records, repair_tail,
-    result_versions, single_thread_workers,
-)
+from nvs_envs.evaluation.config import WrapperSpec, check_run_fields
+from nvs_envs.evaluation.rollout import check_action, fault_reason
+from nvs_envs.evaluation.runner import single_thread_workers
+from nvs_envs.evaluation.store import MemoryStore, ResultStore, result_versions
 from nvs_envs.provenance import package_version
 from nvs_envs.tasks import TASK_NAMES
 
@@ -88,22 +88,22 @@ def run_episode(env: gym.Env, source: AgentSource, task: str, k: int, config: Ta
         agent = source.for_chain(seed)
         agent.reset()
     except Exception as exc:  # noqa: BLE001 - a broken agent fails its episode, not the run
-        record["reason"] = _fault("agent_error", exc)
+        record["reason"] = fault_reason("agent_error", exc)
         return record
     for step in range(1, config.ep_len + 1):
         try:
             action = agent.act(obs)
         except Exception as exc:  # noqa: BLE001
-            record.update(reason=_fault("agent_error", exc), steps=step - 1)
+            record.update(reason=fault_reason("agent_error", exc), steps=step - 1)
             return record
-        action, reason = _check_action(action, env.action_space.shape)
+        action, reason = check_action(action, env.action_space.shape)
         if reason is not None:
             record.update(reason=reason, steps=step - 1)
             return record
         try:
             obs, _, _, _, info = env.step(action)
         except Exception as exc:  # noqa: BLE001
-            record.update(reason=_fault("env_error", exc), steps=step - 1)
+            record.update(reason=fault_reason("env_error", exc), steps=step - 1)
             return record
         if info["is_success"]:
             record.update(success=True, steps=step)
@@ -123,6 +123,11 @@ def _worker_init(config: TaskEvalConfig) -> None:
 
 def _worker_run(job: tuple[str, int]) -> dict[str, Any]:
     return run_episode(_WORKER["env"], _WORKER["source"], job[0], job[1], _WORKER["config"])
+
+
+def episode_key(record: Mapping[str, Any]) -> tuple[str, int]:
+    """An episode record's key: (task, start)."""
+    return record["task"], int(record["start"])
 
 
 def summarize_tasks(records: Mapping[tuple[str, int], Mapping[str, Any]], tasks: tuple[str, ...]) -> dict[str, Any]:
@@ -178,46 +183,27 @@ def evaluate_tasks(config: TaskEvalConfig, out: str | Path | None = None, *, wor
         raise ValueError(f"workers must be >= 0, got {workers}")
     check_agent_spec(config.agent)
     config_json = config.to_json()
-    records: dict[tuple[str, int], dict[str, Any]] = {}
-    log = None
-    if out is not None:
-        out = Path(out)
-        cfg_path, log_path = out / "config.json", out / "episodes.jsonl"
-        if cfg_path.exists():
-            if not resume:
-                raise FileExistsError(f"{out} already holds a per-task evaluation; resume it with --resume "
-                                      "or choose another output folder")
-            check_stored_config(cfg_path, config_json)
-        out.mkdir(parents=True, exist_ok=True)
-        cfg_path.write_text(json.dumps(config_json, indent=2) + "\n")
-        records = load_records(log_path, key=lambda r: (r["task"], int(r["start"])))
-        repair_tail(log_path)
-        log = open(log_path, "a")
+    store = (ResultStore(out, config_json, resume, name="episodes.jsonl", key=episode_key) if out is not None
+             else MemoryStore(episode_key))
+    records = store.records
     jobs = [(t, k) for t in config.tasks for k in range(config.starts) if (t, k) not in records]
     bar = tqdm(total=len(config.tasks) * config.starts, initial=len(records), unit="ep", disable=not progress,
                desc=f"tasks ({config.agent}, {config.scene})", dynamic_ncols=True)
     start = time.perf_counter()
-
-    def add(rec: dict[str, Any]) -> None:
-        records[(rec["task"], rec["start"])] = rec
-        if log is not None:
-            log.write(json.dumps(rec, separators=(",", ":")) + "\n")
-            log.flush()
-        bar.update(1)
-        bar.set_postfix_str(f"mean {100 * np.mean([r['success'] for r in records.values()]):.0f}%")
-
     try:
         for rec in _run(config, jobs, int(workers)):
-            add(rec)
+            store.add(rec)
+            bar.update(1)
+            bar.set_postfix_str(f"mean {100 * np.mean([r['success'] for r in records.values()]):.0f}%")
     finally:
         bar.close()
-        if log is not None:
-            log.close()
+        store.close()
     wall = time.perf_counter() - start
     results = {"config": config_json, "versions": result_versions(config.agent),
                **summarize_tasks(records, config.tasks),
                "timing": {"workers": int(workers), "episodes_run": len(jobs), "wall_s": round(wall, 3)}}
     if out is not None:
+        out = Path(out)
         (out / "tasks.json").write_text(json.dumps(results, indent=2) + "\n")
         plot_tasks(results, out / "tasks.png", title=f"{config.agent} on scene {config.scene} ({config.phrasing}), "
                    f"{config.starts} starts per task: mean {100 * results['mean_rate']:.1f}%")
