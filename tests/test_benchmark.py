@@ -326,6 +326,7 @@ def test_results_do_not_depend_on_the_number_of_workers(tmp_path):
     serial = evaluate(_cfg(), tmp_path / "w0", workers=0, progress=False)
     parallel = evaluate(_cfg(), tmp_path / "w2", workers=2, progress=False)
     assert _by_chain(tmp_path / "w0") == _by_chain(tmp_path / "w2")
+    assert (tmp_path / "w0" / "chains.jsonl").read_text() == (tmp_path / "w2" / "chains.jsonl").read_text()
     assert {k: v for k, v in serial.items() if k != "timing"} == {k: v for k, v in parallel.items() if k != "timing"}
     lengths = [r["length"] for r in _by_chain(tmp_path / "w0")]
     assert len(set(lengths)) > 1  # the cheat agent makes a non-trivial comparison

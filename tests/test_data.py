@@ -49,6 +49,17 @@ class ButtonPresser:
         return a
 
 
+class DyingButtonPresser(ButtonPresser):
+    """A ButtonPresser whose process dies the first time one is made while $NVS_TEST_DIE_MARKER does not exist."""
+
+    def __init__(self, task: str, env, rng: np.random.Generator, config=None) -> None:
+        marker = os.environ.get("NVS_TEST_DIE_MARKER")
+        if marker and not os.path.exists(marker):
+            open(marker, "w").close()
+            os._exit(3)
+        super().__init__(task, env, rng, config)
+
+
 TINY = CollectConfig(scenes=("A", "D"), seed=3, tasks=LED_AND_DRAWER, tasks_per_episode=3, subtask_steps=40,
                      done_patience=2)
 
@@ -292,6 +303,19 @@ def test_worker_count_invariance(tmp_path):
     with open_dataset(one) as a, open_dataset(two) as b:
         assert a.episodes == b.episodes and a.annotations == b.annotations and a.config == b.config
         assert [e.scene for e in a.episodes] == ["A", "D"]
+        for k in a.keys:
+            np.testing.assert_array_equal(a.read(k, 0, a.n_frames), b.read(k, 0, b.n_frames))
+
+
+def test_a_worker_that_dies_mid_episode_is_replaced_and_the_file_is_unchanged(tmp_path, monkeypatch):
+    monkeypatch.setenv("NVS_TEST_DIE_MARKER", str(tmp_path / "died"))
+    two, one = tmp_path / "two.h5", tmp_path / "one.h5"
+    s2 = collect(TINY, two, episodes=3, workers=2, expert_factory=DyingButtonPresser, progress=False)
+    assert (tmp_path / "died").exists()  # one episode killed its worker and was collected again
+    s1 = collect(TINY, one, episodes=3, workers=1, expert_factory=DyingButtonPresser, progress=False)
+    assert s1.new_episodes == s2.new_episodes == 3 and s1.new_steps == s2.new_steps
+    with open_dataset(one) as a, open_dataset(two) as b:
+        assert a.episodes == b.episodes and a.annotations == b.annotations and a.config == b.config
         for k in a.keys:
             np.testing.assert_array_equal(a.read(k, 0, a.n_frames), b.read(k, 0, b.n_frames))
 

@@ -28,8 +28,8 @@ def test_results_do_not_depend_on_workers_and_a_run_resumes(tmp_path):
     config = TaskEvalConfig(agent="random", starts=3, tasks=TWO, ep_len=20, seed=4)
     serial = evaluate_tasks(config, tmp_path / "a", workers=0, progress=False)
     parallel = evaluate_tasks(config, tmp_path / "b", workers=2, progress=False)
-    lines = {p: sorted((tmp_path / p / "episodes.jsonl").read_text().splitlines()) for p in ("a", "b")}
-    assert lines["a"] == lines["b"] and serial["per_task"] == parallel["per_task"]
+    files = {p: (tmp_path / p / "episodes.jsonl").read_text() for p in ("a", "b")}
+    assert files["a"] == files["b"] and serial["per_task"] == parallel["per_task"]  # same lines, same order
     log = tmp_path / "a" / "episodes.jsonl"
     kept = log.read_text().splitlines()[:2]
     log.write_text("\n".join(kept) + '\n{"task": "open_dr')  # a kill cut the last line short

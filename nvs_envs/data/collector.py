@@ -18,13 +18,8 @@ order.
 from __future__ import annotations
 
 import dataclasses
-import multiprocessing as mp
 import os
-import threading
-import time
-from collections import deque
-from collections.abc import Callable, Mapping
-from concurrent.futures import Future, ProcessPoolExecutor
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -35,6 +30,7 @@ from nvs_envs import EP_LEN
 from nvs_envs.data.replay import pack_state
 from nvs_envs.data.store import RGB_KEYS, Annotation, DatasetWriter, check_image_size, frame_keys
 from nvs_envs.images import resize_images
+from nvs_envs.pool import InProcessPool, Pool, ProcessPool, WorkerSpec
 from nvs_envs.provenance import package_version
 from nvs_envs.scene.variants import SCENES
 from nvs_envs.tasks import TASK_NAMES, feasible_tasks, get_task, sample_phrasing, symbolic_state
@@ -297,17 +293,14 @@ def file_config(config: CollectConfig, expert_factory: ExpertFactory | None = No
     return {**config.to_dict(), "expert_factory": _factory_name(expert_factory), "mujoco": package_version("mujoco")}
 
 
-def _worker_init(parent: int) -> None:
-    """Worker set-up: one Mesa rasteriser thread, and exit when the parent dies (a killed
-    ``nvs-collect`` must not leave workers behind)."""
-    os.environ.setdefault("LP_NUM_THREADS", "1")
+class EpisodeWorker:
+    """Collects episodes by index for one config (a module-level ``expert_factory`` in worker processes)."""
 
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(1.0)
-        os._exit(1)
+    def __init__(self, config: CollectConfig, expert_factory: ExpertFactory | None = None) -> None:
+        self.config, self.expert_factory = config, expert_factory
 
-    threading.Thread(target=watch, daemon=True).start()
+    def __call__(self, index: int) -> EpisodeData:
+        return collect_episode(self.config, index, self.expert_factory)
 
 
 def collect(config: CollectConfig, out: str | os.PathLike, *, episodes: int | None = None, steps: int | None = None,
@@ -372,46 +365,34 @@ def collect(config: CollectConfig, out: str | os.PathLike, *, episodes: int | No
     bar = tqdm(total=total, initial=min(progress_now(), total), desc=f"collect {os.fspath(out)}",
                unit={"steps": "step", "episodes": "ep", "per_task": "demo"}[mode], disable=not progress,
                dynamic_ncols=True)
+    spec = WorkerSpec(EpisodeWorker, (config, expert_factory))
+    episode_pool: Pool = (InProcessPool(spec) if workers == 1 else
+                          ProcessPool(spec, workers, label=lambda index: f"episode {index}"))
     try:
-        if workers == 1:
-            while not reached():
-                write(collect_episode(config, writer.n_episodes, expert_factory))
-        else:
-            _collect_parallel(config, workers, expert_factory, writer, reached, write, episodes, steps)
+        while not reached():  # a step-mode round ends when the episodes issued are expected to reach the target
+            for data in episode_pool.map_ordered(_indices(writer, episodes, steps, config.max_episode_steps)):
+                write(data)
+                if reached():
+                    break
     finally:
+        episode_pool.close()
         bar.close()
         summary.n_episodes, summary.n_frames = writer.n_episodes, writer.n_frames
         writer.close()
     return summary
 
 
-def _collect_parallel(config: CollectConfig, workers: int, expert_factory: ExpertFactory | None,
-                      writer: DatasetWriter, reached: Callable[[], bool], write: Callable[[EpisodeData], None],
-                      episodes: int | None, steps: int | None) -> None:
-    """Run episodes in ``workers`` spawned processes, at most 2 per worker in flight, written in order.
-
-    In step mode more episodes are started only while the ones in flight are not expected
-    (from the mean length so far) to reach the target; episodes still in flight once the
-    target is reached (step and per-task modes) are discarded.
-    """
-    pending: deque[tuple[int, Future]] = deque()
-    next_index = writer.n_episodes
-    mean_len = config.max_episode_steps / 2
-    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                               initargs=(os.getpid(),))
-    try:
-        while not reached():
-            while len(pending) < 2 * workers:
-                if episodes is not None and next_index >= episodes:
-                    break
-                if steps is not None and pending and writer.n_frames + len(pending) * mean_len >= steps:
-                    break
-                pending.append((next_index, pool.submit(collect_episode, config, next_index, expert_factory)))
-                next_index += 1
-            index, future = pending.popleft()
-            data = future.result()
-            assert data.index == index == writer.n_episodes
-            write(data)
-            mean_len = writer.n_frames / max(writer.n_episodes, 1)
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+def _indices(writer: DatasetWriter, episodes: int | None, steps: int | None,
+             max_episode_steps: int) -> Iterator[int]:
+    """The episode indices to collect next, drawn as the workers have room (what is in flight is
+    issued but not yet written). With a step target, none is issued once those in flight are
+    expected (from the mean length so far) to reach it; episodes still in flight once the target
+    is reached are discarded."""
+    index = writer.n_episodes
+    while episodes is None or index < episodes:
+        in_flight = index - writer.n_episodes
+        mean_len = writer.n_frames / writer.n_episodes if writer.n_episodes else max_episode_steps / 2
+        if steps is not None and in_flight and writer.n_frames + in_flight * mean_len >= steps:
+            return
+        yield index
+        index += 1

@@ -13,24 +13,19 @@ from exactly the same demonstrations.
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
-from collections import deque
-from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
-from nvs_envs.data.collector import (
-    NOVEL_BACKEND, _env, _worker_init, check_novel_backend, novel_backend_entry, sized_frames,
-)
+from nvs_envs.data.collector import NOVEL_BACKEND, _env, check_novel_backend, novel_backend_entry, sized_frames
 from nvs_envs.data.replay import unpack_state
 from nvs_envs.data.store import (
     CLEAN_KEYS, DatasetError, DatasetWriter, PlayDataset, check_image_size, open_dataset,
 )
+from nvs_envs.pool import InProcessPool, Pool, ProcessPool, WorkerSpec
 from nvs_envs.provenance import package_version
 
 STATE_TOLERANCE = 1e-5  # largest |replayed - recorded| state entry accepted (an exact replay gives 0)
@@ -81,17 +76,17 @@ def render_episode(src: PlayDataset, episode: int, config: RenderConfig) -> dict
     return sized_frames(frames, config.image_size)
 
 
-def _render_job(path: str, episode: int, config: RenderConfig) -> dict[str, np.ndarray]:
-    return render_episode(_source(path), episode, config)
+class RenderWorker:
+    """Renders episodes by index of one source file, opened once."""
 
+    def __init__(self, path: str, config: RenderConfig) -> None:
+        self.source, self.config = open_dataset(path), config
 
-_SOURCES: dict[str, PlayDataset] = {}  # the source file, opened once in each worker process
+    def __call__(self, episode: int) -> dict[str, np.ndarray]:
+        return render_episode(self.source, episode, self.config)
 
-
-def _source(path: str) -> PlayDataset:
-    if path not in _SOURCES:
-        _SOURCES[path] = open_dataset(path)
-    return _SOURCES[path]
+    def close(self) -> None:
+        self.source.close()
 
 
 @dataclass
@@ -110,8 +105,8 @@ def render_dataset(src: str | os.PathLike, out: str | os.PathLike, config: Rende
     """Write ``out``: the first ``episodes`` episodes of ``src`` (all by default) with images.
 
     Resumable: an existing ``out`` made from the same source and config continues after its
-    last episode. Episodes render in ``workers`` spawned processes and are written in order,
-    so the file is the same whatever the number of workers.
+    last episode. Episodes render in ``workers`` spawned processes (1: in this one) and are
+    written in order, so the file is the same whatever the number of workers.
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -142,35 +137,16 @@ def render_dataset(src: str | os.PathLike, out: str | os.PathLike, config: Rende
         bar.update(1)
         bar.set_postfix_str(f"{writer.n_frames} frames")
 
+    spec = WorkerSpec(RenderWorker, (os.fspath(src), config))
+    episode_pool: Pool = (InProcessPool(spec) if workers == 1 else
+                          ProcessPool(spec, workers, label=lambda index: f"episode {index}"))
     try:
-        if workers == 1:
-            for index in range(start, total):
-                write(index, render_episode(source, index, config))
-        else:
-            _render_parallel(os.fspath(src), range(start, total), config, workers, write)
+        for index, frames in zip(range(start, total), episode_pool.map_ordered(range(start, total))):
+            write(index, frames)
     finally:
+        episode_pool.close()
         bar.close()
         summary = RenderSummary(os.fspath(out), writer.n_episodes - start, writer.n_episodes, writer.n_frames)
         writer.close()
         source.close()
     return summary
-
-
-def _render_parallel(src: str, indices: range, config: RenderConfig, workers: int,
-                     write: Any) -> None:
-    """Render ``indices`` in spawned processes, at most 2 per worker in flight, written in order."""
-    pending: deque[tuple[int, Future]] = deque()
-    todo = iter(indices)
-    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                               initargs=(os.getpid(),))
-    try:
-        for index in todo:
-            pending.append((index, pool.submit(_render_job, src, index, config)))
-            if len(pending) >= 2 * workers:
-                done, future = pending.popleft()
-                write(done, future.result())
-        while pending:
-            done, future = pending.popleft()
-            write(done, future.result())
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)

@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import multiprocessing as mp
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,8 +27,8 @@ from nvs_envs.envs.desk_env import DeskEnv
 from nvs_envs.evaluation.agents import AgentSource, check_agent_spec
 from nvs_envs.evaluation.config import WrapperSpec, check_run_fields
 from nvs_envs.evaluation.rollout import check_action, fault_reason
-from nvs_envs.evaluation.runner import single_thread_workers
 from nvs_envs.evaluation.store import MemoryStore, ResultStore, result_versions
+from nvs_envs.pool import InProcessPool, Pool, ProcessPool, WorkerSpec
 from nvs_envs.provenance import package_version
 from nvs_envs.tasks import TASK_NAMES
 
@@ -112,17 +111,19 @@ def run_episode(env: gym.Env, source: AgentSource, task: str, k: int, config: Ta
     return record
 
 
-_WORKER: dict[str, Any] = {}
+class TaskWorker:
+    """Runs episodes ``(task, start)`` of one config: the env and the agent are built once."""
 
+    def __init__(self, config: TaskEvalConfig) -> None:
+        self.config = config
+        self.env = make_task_env(config)
+        self.source = AgentSource(config.agent, self.env)
 
-def _worker_init(config: TaskEvalConfig) -> None:
-    single_thread_workers()
-    env = make_task_env(config)
-    _WORKER.update(config=config, env=env, source=AgentSource(config.agent, env))
+    def __call__(self, job: tuple[str, int]) -> dict[str, Any]:
+        return run_episode(self.env, self.source, job[0], job[1], self.config)
 
-
-def _worker_run(job: tuple[str, int]) -> dict[str, Any]:
-    return run_episode(_WORKER["env"], _WORKER["source"], job[0], job[1], _WORKER["config"])
+    def close(self) -> None:
+        self.env.close()
 
 
 def episode_key(record: Mapping[str, Any]) -> tuple[str, int]:
@@ -177,8 +178,8 @@ def evaluate_tasks(config: TaskEvalConfig, out: str | Path | None = None, *, wor
                    progress: bool = True) -> dict[str, Any]:
     """Run (or finish) the per-task evaluation of ``config``; the results dict (also ``<out>/tasks.json``).
 
-    ``workers=0`` runs in this process, ``workers>=1`` in that many spawned processes (the
-    records do not depend on the number)."""
+    ``workers=0`` runs in this process, ``workers>=1`` on a :class:`~nvs_envs.pool.ProcessPool`
+    of that many (the records and ``episodes.jsonl`` do not depend on the number)."""
     if int(workers) < 0:
         raise ValueError(f"workers must be >= 0, got {workers}")
     check_agent_spec(config.agent)
@@ -190,12 +191,16 @@ def evaluate_tasks(config: TaskEvalConfig, out: str | Path | None = None, *, wor
     bar = tqdm(total=len(config.tasks) * config.starts, initial=len(records), unit="ep", disable=not progress,
                desc=f"tasks ({config.agent}, {config.scene})", dynamic_ncols=True)
     start = time.perf_counter()
+    spec = WorkerSpec(TaskWorker, (config,))
+    pool: Pool = (InProcessPool(spec) if workers == 0 else
+                  ProcessPool(spec, int(workers), label=lambda job: f"start {job[1]} of {job[0]}"))
     try:
-        for rec in _run(config, jobs, int(workers)):
+        for rec in pool.map_ordered(jobs):
             store.add(rec)
             bar.update(1)
             bar.set_postfix_str(f"mean {100 * np.mean([r['success'] for r in records.values()]):.0f}%")
     finally:
+        pool.close()
         bar.close()
         store.close()
     wall = time.perf_counter() - start
@@ -208,19 +213,3 @@ def evaluate_tasks(config: TaskEvalConfig, out: str | Path | None = None, *, wor
         plot_tasks(results, out / "tasks.png", title=f"{config.agent} on scene {config.scene} ({config.phrasing}), "
                    f"{config.starts} starts per task: mean {100 * results['mean_rate']:.1f}%")
     return results
-
-
-def _run(config: TaskEvalConfig, jobs: list[tuple[str, int]], workers: int) -> Iterator[dict[str, Any]]:
-    if not jobs:
-        return
-    if workers == 0:
-        env = make_task_env(config)
-        source = AgentSource(config.agent, env)
-        try:
-            for task, k in jobs:
-                yield run_episode(env, source, task, k, config)
-        finally:
-            env.close()
-        return
-    with mp.get_context("spawn").Pool(workers, initializer=_worker_init, initargs=(config,)) as pool:
-        yield from pool.imap_unordered(_worker_run, jobs)
