@@ -1,7 +1,7 @@
-"""Play-style demonstration data: the HDF5 store, the collector, replay, and CALVIN export/import.
+"""Play-style demonstration data: the HDF5 store, the collector, replay, and CALVIN and LeRobot export/import.
 
 The store API (``open_dataset``, ``DatasetWriter``, ``Episode``, ``Annotation``,
-``DatasetError``) is light; the collector and CALVIN converters load on first use.
+``DatasetError``) is light; the collector and the CALVIN and LeRobot converters load on first use.
 """
 
 from nvs_envs.data.store import (

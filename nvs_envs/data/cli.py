@@ -1,4 +1,4 @@
-"""``nvs-collect``: collect play data with the scripted experts, and move it to and from CALVIN's layout.
+"""``nvs-collect``: collect play data with the scripted experts; move it to and from CALVIN's and LeRobot's layouts.
 
     nvs-collect --scenes A,B,C,D --steps 200000 --workers 2 --out data/play.h5 --seed 0
     nvs-collect --scenes D --per-task 100 --tasks-per-episode 1 --noise 0.5 --workers 2 --out data/D.h5
@@ -6,6 +6,8 @@
     nvs-collect render data/D_state.h5 data/D_84.h5 --image-size 84 --workers 2
     nvs-collect export data/play.h5 data/calvin_play/training
     nvs-collect import data/calvin_play/training data/play_again.h5
+    nvs-collect export --format lerobot data/play.h5 data/lerobot_play
+    nvs-collect import --format lerobot data/lerobot_play data/play_again.h5
     nvs-collect replay data/play.h5 --episodes 0,1,2
     nvs-collect info data/play.h5
 
@@ -23,6 +25,7 @@ from collections.abc import Sequence
 from nvs_envs.data.store import COMPRESSIONS, DatasetError, open_dataset
 
 SUBCOMMANDS = ("collect", "render", "export", "import", "replay", "info")
+FORMATS = ("calvin", "lerobot")  # the layouts export writes and import reads
 
 
 def _collect_parser() -> argparse.ArgumentParser:
@@ -135,17 +138,45 @@ def _render(argv: Sequence[str]) -> None:
 
 
 def _export(argv: Sequence[str]) -> None:
-    from nvs_envs.data.calvin import CALVIN_WINDOW, export_calvin, find_text_encoder
+    from nvs_envs.data.calvin import CALVIN_WINDOW
 
-    p = argparse.ArgumentParser(prog="nvs-collect export", description="Write a dataset in CALVIN's folder layout.")
+    p = argparse.ArgumentParser(prog="nvs-collect export", description="Write a dataset in CALVIN's folder layout "
+                                "or as a LeRobotDataset v3.0 (docs/lerobot.md).")
     p.add_argument("dataset")
     p.add_argument("out_dir")
-    p.add_argument("--max-window", type=int, default=CALVIN_WINDOW,
-                   help=f"clip language windows to their last N frames (default {CALVIN_WINDOW}, CALVIN's; 0: no clip)")
-    p.add_argument("--compress", action="store_true", help="np.savez_compressed instead of np.savez")
-    p.add_argument("--no-embeddings", action="store_true",
-                   help="leave out language.emb and embeddings.npy (default: written with an installed encoder)")
+    p.add_argument("--format", choices=FORMATS, default="calvin", help="the layout to write (default calvin)")
+    calvin = p.add_argument_group("--format calvin")
+    calvin.add_argument("--max-window", type=int, default=CALVIN_WINDOW,
+                        help=f"clip language windows to their last N frames (default {CALVIN_WINDOW}, CALVIN's; "
+                             "0: no clip)")
+    calvin.add_argument("--compress", action="store_true", help="np.savez_compressed instead of np.savez")
+    calvin.add_argument("--no-embeddings", action="store_true",
+                        help="leave out language.emb and embeddings.npy (default: written with an installed encoder)")
+    lerobot = p.add_argument_group("--format lerobot")
+    lerobot.add_argument("--episodes", default=None, metavar="MODE",
+                         help="annotations: one LeRobot episode per annotation (the default); whole: one per "
+                              "episode, unlabelled frames included")
+    lerobot.add_argument("--crf", type=int, default=None,
+                         help="H.264 constant rate factor of the videos (0: lossless; default: visually lossless)")
     a = p.parse_args(argv)
+    if a.format == "lerobot":
+        _only_defaults(p, a, ("max_window", "compress", "no_embeddings"), "calvin")
+        _export_lerobot(a)
+    else:
+        _only_defaults(p, a, ("episodes", "crf"), "lerobot")
+        _export_calvin(a)
+
+
+def _only_defaults(p: argparse.ArgumentParser, a: argparse.Namespace, names: Sequence[str], fmt: str) -> None:
+    """A usage error where an option of the other format was given."""
+    given = [n for n in names if getattr(a, n) != p.get_default(n)]
+    if given:
+        p.error(f"--{given[0].replace('_', '-')} applies to --format {fmt} only")
+
+
+def _export_calvin(a: argparse.Namespace) -> None:
+    from nvs_envs.data.calvin import export_calvin, find_text_encoder
+
     found = None if a.no_embeddings else find_text_encoder()
     if found is None and not a.no_embeddings:
         print("nvs-collect export: warning: no sentence encoder is installed, so language.emb and embeddings.npy "
@@ -156,16 +187,42 @@ def _export(argv: Sequence[str]) -> None:
     print(f"wrote {out}" + (f" (language embeddings: {found[0]})" if found else ""))
 
 
-def _import(argv: Sequence[str]) -> None:
-    from nvs_envs.data.calvin import import_calvin
+def _export_lerobot(a: argparse.Namespace) -> None:
+    lerobot = _lerobot_module()
+    fields = {k: v for k, v in (("episodes", a.episodes), ("crf", a.crf)) if v is not None}
+    config = lerobot.LeRobotExportConfig(**fields)
+    with open_dataset(a.dataset) as ds:
+        if ds.has_depth:
+            print("nvs-collect export: note: depth is not exported (LeRobot v3.0 has no float images)",
+                  file=sys.stderr)
+        out = lerobot.export_lerobot(ds, a.out_dir, config)
+    print(f"wrote {out}")
 
-    p = argparse.ArgumentParser(prog="nvs-collect import", description="Read a CALVIN split folder into a dataset.")
-    p.add_argument("calvin_dir")
+
+def _lerobot_module():
+    """nvs_envs.data.lerobot, or exit saying how to install pyarrow."""
+    try:
+        from nvs_envs.data import lerobot
+    except ImportError as exc:
+        sys.exit(f"nvs-collect: error: {exc}")
+    return lerobot
+
+
+def _import(argv: Sequence[str]) -> None:
+    p = argparse.ArgumentParser(prog="nvs-collect import", description="Read a CALVIN split folder or a "
+                                "LeRobotDataset v3.0 folder into a dataset (resumable).")
+    p.add_argument("src_dir", help="a CALVIN split folder, or a LeRobot dataset's root with --format lerobot")
     p.add_argument("out")
-    p.add_argument("--scene", default=None, help="scene of episodes that scene_info.npy does not cover")
+    p.add_argument("--format", choices=FORMATS, default="calvin", help="the layout to read (default calvin)")
+    p.add_argument("--scene", default=None, help="scene of episodes that the source does not place in one")
     p.add_argument("--compression", choices=COMPRESSIONS, default="lzf")
     a = p.parse_args(argv)
-    out = import_calvin(a.calvin_dir, a.out, scene=a.scene, compression=a.compression)
+    if a.format == "lerobot":
+        out = _lerobot_module().import_lerobot(a.src_dir, a.out, scene=a.scene, compression=a.compression)
+    else:
+        from nvs_envs.data.calvin import import_calvin
+
+        out = import_calvin(a.src_dir, a.out, scene=a.scene, compression=a.compression)
     print(f"wrote {out}")
 
 
