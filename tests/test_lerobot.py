@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +25,7 @@ from nvs_envs.data.store import frame_keys, frame_spec
 
 SIZE = 32  # the test images' side
 IMAGE_TOLERANCE = 10.0  # mean |decoded - original| of a 32 x 32 frame in grey levels (H.264 yuv420p, crf 18)
+CHECK_SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "lerobot_check.py"
 # LeRobot 0.4.4's layout (src/lerobot/datasets/utils.py), written out here to test against
 LEROBOT_DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 LEROBOT_VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
@@ -315,3 +319,73 @@ def test_cli_exports_and_imports_the_lerobot_format(played, tmp_path, capsys):
         cli_main(["export", str(played), str(tmp_path / "z"), "--episodes", "whole"])
     assert "--episodes applies to --format lerobot only" in capsys.readouterr().err
 
+
+# ---------------------------------------------------------------- the real lerobot package
+@pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("NVS_LEROBOT_VENV"),
+                    reason="set NVS_LEROBOT_VENV to a venv with lerobot (scripts/lerobot_check.sh builds one)")
+@pytest.mark.parametrize("mode", ["annotations", "whole"])
+def test_lerobots_own_loader_reads_the_export(played, tmp_path, mode):
+    """LeRobotDataset loads the export: frames, actions, tasks, fps, decoded video; ACT and Diffusion train on it."""
+    out = export_lerobot(played, tmp_path / "lr", LeRobotExportConfig(episodes=mode), progress=False)
+    with open_dataset(played) as ds:
+        if mode == "whole":  # each LeRobot frame's source frame, task and episode
+            rows = np.arange(ds.n_frames)
+            tasks = ["play"] * ds.n_frames
+            for a in ds.annotations:
+                tasks[a.start:a.stop] = [a.phrasing] * (a.stop - a.start)
+            episode = np.concatenate([np.full(len(e), e.index) for e in ds.episodes])
+        else:
+            rows = np.concatenate([np.arange(a.start, a.stop) for a in ds.annotations])
+            tasks = [a.phrasing for a in ds.annotations for _ in range(a.start, a.stop)]
+            episode = np.concatenate([np.full(a.stop - a.start, i) for i, a in enumerate(ds.annotations)])
+        n = len(rows)
+        first_stop = int(np.flatnonzero(episode == episode[0])[-1]) + 1
+        picks = np.unique([0, 1, first_stop - 1, first_stop, n // 2, n - 1])
+        full = ds.window(0, ds.n_frames)
+        expected = {"fps": np.array(ds.fps), "action": full["rel_actions"][rows],
+                    "observation.state": full["robot_obs"][rows],
+                    "observation.environment_state": full["scene_obs"][rows],
+                    "episode_index": episode, "task": np.array(tasks), "image_index": picks,
+                    "camera_keys": np.array(list(CAMERAS.values())),
+                    **{video: full[key][rows[picks]] for key, video in CAMERAS.items()}}
+    np.savez(tmp_path / "expected.npz", **expected)
+    assert "lerobot check passed" in _in_lerobot_venv("check", out, tmp_path / "expected.npz", "--train")
+
+
+def _in_lerobot_venv(*args) -> str:
+    """Run scripts/lerobot_check.py in the lerobot venv; its stdout."""
+    python = Path(os.environ["NVS_LEROBOT_VENV"]) / "bin" / "python"
+    run = subprocess.run([str(python), str(CHECK_SCRIPT), *map(str, args)], check=False, capture_output=True,
+                         text=True, timeout=900, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    sys.stdout.write(run.stdout)
+    assert run.returncode == 0, run.stderr[-4000:]
+    return run.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("NVS_LEROBOT_VENV"),
+                    reason="set NVS_LEROBOT_VENV to a venv with lerobot (scripts/lerobot_check.sh builds one)")
+def test_a_dataset_lerobots_recorder_wrote_imports(played, tmp_path):
+    """LeRobot's own recorder (AV1 videos, none of our columns) writes our frames; the import reads them back."""
+    with open_dataset(played) as ds:
+        full = ds.window(0, ds.n_frames)
+        tasks = ["play"] * ds.n_frames
+        for a in ds.annotations:
+            tasks[a.start:a.stop] = [a.phrasing] * (a.stop - a.start)
+        np.savez(tmp_path / "frames.npz", fps=np.array(ds.fps), action=full["rel_actions"],
+                 **{"observation.state": full["robot_obs"], "observation.environment_state": full["scene_obs"]},
+                 episode_index=np.concatenate([np.full(len(e), e.index) for e in ds.episodes]),
+                 task=np.array(tasks), camera_keys=np.array(list(CAMERAS.values())),
+                 **{video: full[key] for key, video in CAMERAS.items()})
+        _in_lerobot_venv("record", tmp_path / "frames.npz", tmp_path / "recorded")
+        import_lerobot(tmp_path / "recorded", tmp_path / "back.h5", scene="D", progress=False)
+        with open_dataset(tmp_path / "back.h5") as b:
+            assert [len(e) for e in b.episodes] == [len(e) for e in ds.episodes]
+            for key in ("robot_obs", "scene_obs", "rel_actions"):
+                np.testing.assert_array_equal(b.read(key, 0, b.n_frames), full[key])
+            for key in CAMERAS:
+                error = np.abs(b.read(key, 0, b.n_frames).astype(np.float64) - full[key]).mean(axis=(1, 2, 3))
+                assert error.max() < IMAGE_TOLERANCE, key
+            labelled = [(x.start, x.stop, x.phrasing) for x in b.annotations if x.phrasing != "play"]
+            assert labelled == [(x.start, x.stop, x.phrasing) for x in ds.annotations]
