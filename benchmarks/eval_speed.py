@@ -39,7 +39,8 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=1, help="runs per setting; the fastest is printed")
     args = parser.parse_args()
     agents = [a for a in args.agents if a != "expert" or _expert_available()]
-    print(f"{'agent':8s} {'obs_mode':8s} {'workers':>7s} {'chains':>6s} {'wall s':>7s} {'chains/min':>10s} {'avg len':>7s}")
+    print(f"{'agent':8s} {'obs_mode':8s} {'workers':>7s} {'chains':>6s} {'wall s':>7s} {'chains/min':>10s} "
+          f"{'avg len':>7s}")
     for agent in agents:
         for workers in args.workers:
             config = EvalConfig(agent=agent, num_chains=args.num_chains, obs_mode=args.obs_mode)

@@ -374,7 +374,8 @@ def test_a_chain_that_always_kills_its_worker_is_recorded_as_failed(tmp_path, mo
 
 def test_resume_after_a_kill_neither_repeats_nor_loses_chains(tmp_path, monkeypatch):
     n, out = 8, tmp_path / "run"
-    env = {**os.environ, "NVS_TEST_EXIT_AT": "5", "PYTHONPATH": os.pathsep.join([TESTS, os.environ.get("PYTHONPATH", "")])}
+    env = {**os.environ, "NVS_TEST_EXIT_AT": "5",
+           "PYTHONPATH": os.pathsep.join([TESTS, os.environ.get("PYTHONPATH", "")])}
     args = [sys.executable, "-m", "nvs_envs.evaluation.cli", "--agent", "test_benchmark:make_dying_agent",
             "--num-chains", str(n), "--workers", "0", "--ep-len", "40", "--obs-mode", "state", "--out", str(out),
             "--no-progress"]

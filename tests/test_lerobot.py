@@ -14,14 +14,14 @@ import pytest
 pa = pytest.importorskip("pyarrow")
 pq = pytest.importorskip("pyarrow.parquet")
 
-from test_data import TINY, ButtonPresser, write_synthetic
+from test_data import TINY, ButtonPresser, write_synthetic  # noqa: E402
 
-from nvs_envs.data import Annotation, DatasetError, DatasetWriter, open_dataset
-from nvs_envs.data.cli import main as cli_main
-from nvs_envs.data.collector import CollectConfig, collect
-from nvs_envs.data.lerobot import LeRobotExportConfig, export_lerobot, import_lerobot
-from nvs_envs.data.replay import replay_episode
-from nvs_envs.data.store import frame_keys, frame_spec
+from nvs_envs.data import Annotation, DatasetError, DatasetWriter, open_dataset  # noqa: E402
+from nvs_envs.data.cli import main as cli_main  # noqa: E402
+from nvs_envs.data.collector import CollectConfig, collect  # noqa: E402
+from nvs_envs.data.lerobot import LeRobotExportConfig, export_lerobot, import_lerobot  # noqa: E402
+from nvs_envs.data.replay import replay_episode  # noqa: E402
+from nvs_envs.data.store import frame_keys, frame_spec  # noqa: E402
 
 SIZE = 32  # the test images' side
 IMAGE_TOLERANCE = 10.0  # mean |decoded - original| of a 32 x 32 frame in grey levels (H.264 yuv420p, crf 18)

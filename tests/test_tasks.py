@@ -152,7 +152,8 @@ def _push_into_drawer_cases() -> Iterator[Case]:
     yield Case(name, start, snap(pos=inside, contacts={"blue_block": {"drawer", "robot"}}, drawer=0.22),
                False, "robot still touches it")
     in_drawer = snap(pos=inside, contacts={"blue_block": {"drawer"}})
-    yield Case(name, snap(contacts={"blue_block": {"table", "robot"}}), in_drawer, False, "robot touched it at the start")
+    yield Case(name, snap(contacts={"blue_block": {"table", "robot"}}), in_drawer, False,
+               "robot touched it at the start")
     yield Case(name, snap(contacts={"blue_block": {"robot"}}), in_drawer, False, "dropped from the gripper")
     yield Case(name, start, snap(contacts={"blue_block": {"table"}}), False, "stayed on the table")
 
@@ -175,8 +176,10 @@ def _stack_cases() -> Iterator[Case]:
     held = snap(contacts={"red_block": {"robot"}, "robot": {"red_block"}})
     on_top = {"red_block": {"blue_block"}, "blue_block": {"red_block", "table"}}
     top = shifted("blue_block", (0, 0, 0.04))
-    yield Case("stack_block", held, snap(pos={"red_block": top["blue_block"]}, contacts=on_top), True, "resting on blue")
-    yield Case("stack_block", held, snap(contacts={"red_block": {"blue_block", "table"}}), False, "leaning on the table")
+    yield Case("stack_block", held, snap(pos={"red_block": top["blue_block"]}, contacts=on_top), True,
+               "resting on blue")
+    yield Case("stack_block", held, snap(contacts={"red_block": {"blue_block", "table"}}), False,
+               "leaning on the table")
     yield Case("stack_block", held, snap(contacts={"red_block": {"blue_block", "robot"}}), False, "still held")
     yield Case("stack_block", held, snap(contacts=on_top, vel={"red_block": (0, 0, -1.5, 0, 0, 0)}), False, "falling")
     yield Case("stack_block", held, snap(contacts=on_top, vel={"red_block": (0, 0, 0, 0, 1.2, 0)}), False, "spinning")

@@ -2,14 +2,15 @@
 
 :class:`WindowDataset` reads once, in chunks and with a progress bar, the per-frame arrays a
 model needs (images resized to the model's sizes by :func:`nvs_envs.images.resize_images`, as
-the agent and the store do), the relative actions and robot states, and then serves random windows from
-memory: a window of ``L`` consecutive frames inside one language annotation (a shorter
-annotation is padded with its last frame and masked). Only the frames that some annotation
-covers are loaded (windows never leave an annotation), optionally only those of episodes in
-given scenes (CALVIN's D->D or ABC->D splits); ``index`` maps them back to dataset frames. Per frame it also derives SPIL's
-meta-skill label (from the episode's actions) and whether ``rgb_novel`` is a real synthesis
-(a keyframe: not all zeros). Normalisation statistics of actions and robot states are
-computed once and travel in the checkpoint.
+the agent and the store do), the relative actions and robot states, and then serves random
+windows from memory: a window of ``L`` consecutive frames inside one language annotation (a
+shorter annotation is padded with its last frame and masked). Only the frames that some
+annotation covers are loaded (windows never leave an annotation), optionally only those of
+episodes in given scenes (CALVIN's D->D or ABC->D splits); ``index`` maps them back to
+dataset frames. Per frame it also derives SPIL's meta-skill label (from the episode's
+actions) and whether ``rgb_novel`` is a real synthesis (a keyframe: not all zeros).
+Normalisation statistics of actions and robot states are computed once and travel in the
+checkpoint.
 """
 
 from __future__ import annotations

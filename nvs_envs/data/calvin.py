@@ -14,9 +14,10 @@ hydra ``_target_`` transform entries) and
 an encoder, ``lang_annotations/embeddings.npy`` ({task: {"emb": (1, 1, D), "ann": [phrasing]}},
 what CALVIN's rollouts condition on). This package has no encoder of its own (it stays free of
 torch): installed packages offer one under the entry-point group ``nvs_desk.text_encoders``
-(``nvs-desk[agents]`` offers MiniLM), see :func:`find_text_encoder`. CALVIN keeps each scene's frames contiguous, so episodes are
-written grouped by scene (in file order within a scene). Two extra files, which CALVIN code
-ignores, keep what its layout has no place for: ``ep_seeds.npy`` and ``ep_start_states.npy``.
+(``nvs-desk[agents]`` offers MiniLM), see :func:`find_text_encoder`. CALVIN keeps each scene's
+frames contiguous, so episodes are written grouped by scene (in file order within a scene).
+Two extra files, which CALVIN code ignores, keep what its layout has no place for:
+``ep_seeds.npy`` and ``ep_start_states.npy``.
 """
 
 from __future__ import annotations

@@ -268,7 +268,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     """Entry point of ``nvs-collect`` (collect by default; export / import / replay / info subcommands)."""
     args = list(sys.argv[1:] if argv is None else argv)
     command = args.pop(0) if args and args[0] in SUBCOMMANDS else "collect"
-    run = {"collect": _collect, "render": _render, "export": _export, "import": _import, "replay": _replay, "info": _info}[command]
+    run = {"collect": _collect, "render": _render, "export": _export, "import": _import, "replay": _replay,
+           "info": _info}[command]
     try:
         run(args)
     except (DatasetError, ValueError) as exc:

@@ -80,7 +80,8 @@ def place_blocks(variant: SceneVariant, rng: np.random.Generator, locations: dic
     """
     boxes = dict(variant.spawn_surfaces)
     boxes["drawer"] = drawer_box(variant)
-    floor_z = {"table": SPAWN_Z, "slider_left": SPAWN_Z, "slider_right": SPAWN_Z, "drawer": DESK.drawer_floor_z + 0.02 - SINK}
+    floor_z = {"table": SPAWN_Z, "slider_left": SPAWN_Z, "slider_right": SPAWN_Z,
+               "drawer": DESK.drawer_floor_z + 0.02 - SINK}
     flat = [b for b in BLOCKS if locations[b] in boxes]
     door = float(scene_obs[SLIDER])
     for _ in range(MAX_TRIES):
@@ -89,7 +90,8 @@ def place_blocks(variant: SceneVariant, rng: np.random.Generator, locations: dic
             x0, x1, y0, y1 = boxes[locations[b]]
             pos[b] = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
         if all(
-            locations[a] != locations[b] or np.linalg.norm(pos[a] - pos[b]) > _radius(variant, a) + _radius(variant, b) + 0.005
+            locations[a] != locations[b]
+            or np.linalg.norm(pos[a] - pos[b]) > _radius(variant, a) + _radius(variant, b) + 0.005
             for i, a in enumerate(flat) for b in flat[i + 1:]
         ):
             yaw = {b: rng.uniform(*yaw_range) for b in flat}
@@ -119,7 +121,8 @@ def place_blocks(variant: SceneVariant, rng: np.random.Generator, locations: dic
     for b in BLOCKS:
         if locations[b] == "stacked_top":
             base = scene_obs[block_slice(bottom[0])]
-            scene_obs[block_slice(b)] = [base[0], base[1], base[2] + 0.04 - SINK, 0, 0, base[5] + rng.uniform(-0.2, 0.2)]
+            scene_obs[block_slice(b)] = [base[0], base[1], base[2] + 0.04 - SINK, 0, 0,
+                                         base[5] + rng.uniform(-0.2, 0.2)]
 
 
 def default_scene_obs(variant: SceneVariant, rng: np.random.Generator) -> np.ndarray:

@@ -34,7 +34,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--agent", default="expert",
                    help=f"{' | '.join(BUILTIN_AGENTS)} | a checkpoint path (needs nvs-desk[agents]) | module:factory "
                         "(default: expert)")
-    p.add_argument("--num-chains", type=int, default=NUM_CHAINS, help=f"the first N of the {NUM_CHAINS} fixed chains (default: all)")
+    p.add_argument("--num-chains", type=int, default=NUM_CHAINS,
+                   help=f"the first N of the {NUM_CHAINS} fixed chains (default: all)")
     p.add_argument("--workers", type=int, default=1, help="worker processes; 0 runs in this process (default: 1)")
     p.add_argument("--scene", default="D", type=str.upper, choices=list(SCENES), help="scene (default: D)")
     p.add_argument("--out", default=None, help="results folder (default: outputs/eval_<agent>_<scene>)")
@@ -42,7 +43,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--video", type=int, default=0, metavar="K", help="record MP4s of the first K chains")
     p.add_argument("--ep-len", type=int, default=EP_LEN, help=f"steps allowed per subtask (default: {EP_LEN})")
     p.add_argument("--phrasing", default="eval", choices=PHRASINGS, help="instruction set (default: eval)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the block yaws, phrasings and a stochastic agent (default: 0)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the block yaws, phrasings and a stochastic agent (default: 0)")
     p.add_argument("--nvs", action="store_true", help="wrap the env with the novel-view observation wrapper")
     p.add_argument("--obs-mode", default=None, choices=OBS_MODES,
                    help="observation mode (default: what the agent reads: state for expert, random and "
@@ -80,7 +82,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, FileNotFoundError, FileExistsError, ImportError) as exc:
         print(f"nvs-eval: error: {exc}", file=sys.stderr)
         return 2
-    print(format_table(results, title=f"{args.agent} on scene {args.scene} ({args.phrasing} phrasing, seed {args.seed})"))
+    title = f"{args.agent} on scene {args.scene} ({args.phrasing} phrasing, seed {args.seed})"
+    print(format_table(results, title=title))
     timing = results["timing"]
     if timing["chains_per_minute"]:
         print(f"\n{timing['chains_run']} chains in {timing['wall_s']:.1f} s with {timing['workers']} worker(s): "

@@ -21,7 +21,8 @@ class ChainVideo:
         self._tmp = self.path.with_name(self.path.stem + ".part.mp4")
         self._writer = None
 
-    def add(self, frame: np.ndarray, header: str, instruction: str, colour: tuple[int, int, int] = (255, 255, 255)) -> None:
+    def add(self, frame: np.ndarray, header: str, instruction: str,
+            colour: tuple[int, int, int] = (255, 255, 255)) -> None:
         """Append ``frame`` (H, W, 3 uint8) under a band with a header line and the instruction."""
         import cv2
 

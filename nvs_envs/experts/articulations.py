@@ -67,9 +67,10 @@ def nudge_door_holding(m: Motion) -> Actions:
     sign = 1 if q >= travel / 2 else -1  # +1: the door goes on toward -x
     closing = np.abs(closing_axis(float(v.target_euler()[2])))  # |closing axis| along x and y
     finger = v.gripper_width() / 2 + 0.01  # the outer face of a finger from the middle
-    reach = [max(half_extent(m, block, a), finger * closing[a] + HAND.finger_half_width * closing[1 - a]) for a in (0, 1)]
+    reach = [max(half_extent(m, block, a), finger * closing[a] + HAND.finger_half_width * closing[1 - a])
+             for a in (0, 1)]
     h = v.geom_pos("slider_handle")
-    x = h[0] + sign * (DESK.door_handle_half_width + reach[0] + 0.004)  # beside the handle, on the side it is pushed from
+    x = h[0] + sign * (DESK.door_handle_half_width + reach[0] + 0.004)  # beside the handle, on the pushed side
     y = min(h[1], GRASP.cabinet_front_y - 0.006 - reach[1])  # the hand's front clear of the door's face
     yield from m.move([v.tcp_pos()[0], v.tcp_pos()[1], ART.holding_clear_z], None, max_steps=40, tol=0.015)
     yield from m.move(m.jitter([x + sign * 0.02, y, ART.holding_clear_z]), None, max_steps=100, tol=0.01)

@@ -291,7 +291,8 @@ def deep_rake_pose(m: Motion, block: str, anywhere: bool = False) -> tuple[np.nd
     zs = (top + COMP.drag_out_z, top + COMP.deep_rake_z) if anywhere else (top + COMP.deep_rake_z,)
     for z, lean, yaw in product(zs, COMP.deep_rake_leans, (0.0, np.pi)):
         rot = tilted_down(yaw, lean)
-        hand, tips = hand_corners(rot), np.vstack([box_corners(box, rot) for box in (HAND.closed_tips, HAND.closed_fingers)])
+        hand = hand_corners(rot)
+        tips = np.vstack([box_corners(box, rot) for box in (HAND.closed_tips, HAND.closed_fingers)])
         below = z + tips[:, 2] < top - 0.004  # the fingertips' part that reaches down past its top
         sides = z + hand[:, 2] < DESK.cabinet_top[0] + 0.01  # below the side walls' top
         x_lo, x_hi = lo + 0.004 - hand[sides, 0].min(), hi - 0.004 - hand[sides, 0].max()
@@ -305,7 +306,8 @@ def deep_rake_pose(m: Motion, block: str, anywhere: bool = False) -> tuple[np.nd
             y = min(back + 0.004 - tips[below, 1].min(), DESK.compartment_back_wall_y - 0.004 - tips[:, 1].max())
             if y + tips[below, 1].min() < back:
                 continue  # no room for the fingertips behind it: they would come down on its top
-            if not anywhere and min(span[1], x + HAND.finger_half_width) - max(span[0], x - HAND.finger_half_width) < 0.006:
+            overlap = min(span[1], x + HAND.finger_half_width) - max(span[0], x - HAND.finger_half_width)
+            if not anywhere and overlap < 0.006:
                 continue  # the fingertips would miss the block's back
             tcp = np.array([x, y, z])
             if (z + hand[:, 2]).min() > DESK.table_z + 0.003 and off_cabinet(m, rot, tcp) \
@@ -356,7 +358,7 @@ def rake_out_of_compartment(m: Motion, block: str) -> Generator[np.ndarray, None
     p = v.block_pos(block)
     to_y = tcp[1] - p[1] + COMP.deep_rake_to_y - 0.02  # the TCP's, a little past where the block should stop
     lo, hi = open_span(m)
-    dx = np.sign((lo + hi) / 2 - p[0]) * np.tan(COMP.deep_rake_slant) * (tcp[1] - to_y)  # toward the compartment's middle
+    dx = np.sign((lo + hi) / 2 - p[0]) * np.tan(COMP.deep_rake_slant) * (tcp[1] - to_y)  # toward the middle
     yield from m.push([tcp[0] + dx, to_y, tcp[2] - COMP.deep_rake_press], rot, max_steps=80, exact=True,
                       until=lambda: v.block_pos(block)[1] < COMP.deep_rake_to_y)
     yield from m.move(v.tcp_pos() + [0.0, 0.0, 0.06], rot, max_steps=30, tol=0.01, exact=True)

@@ -72,7 +72,8 @@ def grasp_yaws(m: Motion, block: str, turns: tuple[float, ...] = (0.0,)) -> floa
     yaw_now = float(v.target_euler()[2])
     here = v.block_pos(block)
     # the other blocks, and the button (fingers coming down on it toggle the LED)
-    neighbours = [v.block_pos(b)[:2] - here[:2] for b in BLOCKS if b != block] + [v.geom_pos("button_cap")[:2] - here[:2]]
+    neighbours = ([v.block_pos(b)[:2] - here[:2] for b in BLOCKS if b != block]
+                  + [v.geom_pos("button_cap")[:2] - here[:2]])
     neighbours = [d for d in neighbours if 0.01 < np.linalg.norm(d) < GRASP.neighbour_range]
     # in the drawer, whose open span is shorter than the hand, the fingers may also close
     # across the block at a slant, which the grasp then squares up
@@ -124,7 +125,8 @@ def width_along(m: Motion, block: str, direction: np.ndarray) -> float:
 def _finger_reach(closing: np.ndarray, axis: int) -> float:
     """How far (at least HAND.finger_radius) an open finger of a hand closing along ``closing``
     reaches from its middle along world ``axis`` (0 x, 1 y): wide across the closing axis."""
-    return max(HAND.finger_radius, HAND.finger_half_thickness * abs(closing[axis]) + HAND.finger_half_width * abs(closing[1 - axis]))
+    return max(HAND.finger_radius,
+               HAND.finger_half_thickness * abs(closing[axis]) + HAND.finger_half_width * abs(closing[1 - axis]))
 
 
 def _drawer_clear(m: Motion, block: str, yaw: float) -> bool:

@@ -59,9 +59,10 @@ def rake_forward(m: Motion, block: str, to_y: float = PICK.rake_to_y, floor: flo
     rot = tilted_down(np.pi / 2, PICK.rake_tilt)
     p = v.block_pos(block)
     behind = p[1] + half_extent(m, block, 1) + 0.028  # the leaning finger clears the top edge
-    yield from m.move(m.jitter([p[0], behind - 0.03, floor + SAFE_Z - 0.04 - DESK.table_z]), rot, max_steps=100, tol=0.01,
+    yield from m.move(m.jitter([p[0], behind - 0.03, floor + SAFE_Z - 0.04 - DESK.table_z]), rot, max_steps=100,
+                      tol=0.01, until=stalled(m))
+    yield from m.move([p[0], behind, floor + PICK.rake_z], rot, speed=m.config.fine_speed, max_steps=60,
                       until=stalled(m))
-    yield from m.move([p[0], behind, floor + PICK.rake_z], rot, speed=m.config.fine_speed, max_steps=60, until=stalled(m))
 
     def tipping() -> bool:
         return block_tilt(m, block) > PICK.rake_tip
@@ -116,7 +117,8 @@ def nudge_away(m: Motion, other: str, block: str, yaw: float) -> Actions:
     yield from m.move(m.jitter([start[0], start[1], SAFE_Z - 0.05]), rot, max_steps=100, tol=0.01)
     yield from m.move([start[0], start[1], DESK.table_z + 0.015], rot, speed=m.config.fine_speed, max_steps=50)
     goal = o[:2] + d * shift
-    yield from m.push([goal[0] - d[0] * (r + 0.01), goal[1] - d[1] * (r + 0.01), DESK.table_z + 0.015], rot, max_steps=60)
+    yield from m.push([goal[0] - d[0] * (r + 0.01), goal[1] - d[1] * (r + 0.01), DESK.table_z + 0.015], rot,
+                      max_steps=60)
     yield from m.move(v.tcp_pos() + [0.0, 0.0, 0.1], rot, max_steps=30, tol=0.015)
     yield from m.grip(close=False)
 
@@ -143,7 +145,8 @@ def pick(m: Motion, block: str, lift: float = 0.1, turns: tuple[float, ...] = (0
             elif on_table:
                 # far enough out that the grasp after it keeps the hand off the handle (a
                 # long block is taken across its short side, the hand reaching 10 cm toward it)
-                out = max(min(PICK.rake_to_y, clear_y(m, block, grasp_yaws(m, block, turns)) - 0.003), PICK.rake_to_y_min)
+                clear = clear_y(m, block, grasp_yaws(m, block, turns))
+                out = max(min(PICK.rake_to_y, clear - 0.003), PICK.rake_to_y_min)
                 yield from rake_forward(m, block, to_y=out, upright=upright)
                 yaw = grasp_yaws(m, block, turns)
         crowding = in_finger_way(m, block, yaw)

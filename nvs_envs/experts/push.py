@@ -72,7 +72,8 @@ def push(m: Motion, block: str, sign: int) -> Actions:
     def moved() -> float:
         return sign * float(v.block_pos(block)[0] - start_x)
 
-    yield from m.push([back + sign * 0.16, p[1] + k * 0.16, z], rot, max_steps=80, until=lambda: moved() > PUSH.flick_from)
+    yield from m.push([back + sign * 0.16, p[1] + k * 0.16, z], rot, max_steps=80,
+                      until=lambda: moved() > PUSH.flick_from)
     # room to the desk's side edge that the block's middle may travel and stay on it: with
     # little to spare past the mark a flick slides it off, so it is pushed on steadily (with
     # none, it goes over the edge either way and the flick at least carries it past the mark)
@@ -163,7 +164,8 @@ def push_into_drawer(m: Motion) -> Actions:
     goal = float(np.clip(p[0], lo + 0.03, hi - 0.03))  # over the drawer
     sign = 1 if goal > p[0] else -1
     back = p[0] - sign * (half_extent(m, block, 0) + 0.03)
-    on_button = np.linalg.norm(v.geom_pos("button_cap")[:2] - [back, p[1]]) < DESK.button_radius + HAND.finger_radius + 0.01
+    on_button = (np.linalg.norm(v.geom_pos("button_cap")[:2] - [back, p[1]])
+                 < DESK.button_radius + HAND.finger_radius + 0.01)
     handle_bound = not rake_room(m, block) and cabinet_grasp(m, block, (0.0,)) is not None
     if (goal != p[0] and (on_button or abs(goal - p[0]) > PUSH.slide_max)) or handle_bound:
         # the fingers would come down on the button beside it, a long push would let it stray

@@ -111,7 +111,8 @@ class DeskView:
         contacts = self.sim.contacts()
         tcp = self.tcp_pos()
         for b in BLOCKS:
-            if "robot" in contacts[b] and np.linalg.norm(self.block_pos(b) - tcp) < 0.04 and self.gripper_width() > 0.02:
+            near = np.linalg.norm(self.block_pos(b) - tcp) < 0.04
+            if "robot" in contacts[b] and near and self.gripper_width() > 0.02:
                 if self.sim.gripper_action < 0:
                     return b
         return None
