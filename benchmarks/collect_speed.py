@@ -24,7 +24,8 @@ import numpy as np
 
 from nvs_envs.data import open_dataset
 from nvs_envs.data.collector import CollectConfig, collect, collect_episode, file_config
-from nvs_envs.data.store import COMPRESSIONS, DatasetWriter
+from nvs_envs.data.store import COMPRESSIONS
+from nvs_envs.data.writer import DatasetWriter
 
 
 def window_read_ms(path: Path, n: int = 40, length: int = 64, seed: int = 0) -> float:

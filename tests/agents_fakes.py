@@ -133,7 +133,7 @@ def make_store(path: Path, n_episodes: int = 2, length: int = 30, seed: int = 0)
     """
     frames, anns, eps = record_episodes(n_episodes, length, seed=seed)
     try:
-        from nvs_envs.data.store import DatasetWriter, open_dataset
+        from nvs_envs.data import DatasetWriter, open_dataset
     except ImportError:
         write_h5(path, frames, anns, eps)
         return H5Store(path), path

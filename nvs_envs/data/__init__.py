@@ -4,8 +4,7 @@ The store API (``open_dataset``, ``DatasetWriter``, ``Episode``, ``Annotation``,
 ``DatasetError``) is light; the collector and the CALVIN and LeRobot converters load on first use.
 """
 
-from nvs_envs.data.store import (
-    Annotation, DatasetError, DatasetWriter, Episode, PlayDataset, frame_keys, open_dataset,
-)
+from nvs_envs.data.store import Annotation, DatasetError, Episode, PlayDataset, frame_keys, open_dataset
+from nvs_envs.data.writer import DatasetWriter
 
 __all__ = ["Annotation", "DatasetError", "DatasetWriter", "Episode", "PlayDataset", "frame_keys", "open_dataset"]

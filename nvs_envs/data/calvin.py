@@ -31,7 +31,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from nvs_envs.data.store import DatasetError, DatasetWriter, PlayDataset, frame_keys, open_dataset
+from nvs_envs.data.store import DatasetError, PlayDataset, frame_keys, open_dataset
+from nvs_envs.data.writer import DatasetWriter
 from nvs_envs.scene.variants import SCENES
 from nvs_envs.tasks import TASK_NAMES
 from nvs_envs.tasks.language import eval_phrasing

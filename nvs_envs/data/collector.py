@@ -28,7 +28,8 @@ from tqdm import tqdm
 
 from nvs_envs import EP_LEN
 from nvs_envs.data.replay import pack_state
-from nvs_envs.data.store import RGB_KEYS, Annotation, DatasetWriter, check_image_size, frame_keys
+from nvs_envs.data.store import RGB_KEYS, Annotation, check_image_size, frame_keys
+from nvs_envs.data.writer import DatasetWriter
 from nvs_envs.images import resize_images
 from nvs_envs.pool import InProcessPool, Pool, ProcessPool, WorkerSpec
 from nvs_envs.provenance import package_version

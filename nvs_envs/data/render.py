@@ -22,9 +22,8 @@ from tqdm import tqdm
 
 from nvs_envs.data.collector import NOVEL_BACKEND, _env, check_novel_backend, novel_backend_entry, sized_frames
 from nvs_envs.data.replay import unpack_state
-from nvs_envs.data.store import (
-    CLEAN_KEYS, DatasetError, DatasetWriter, PlayDataset, check_image_size, open_dataset,
-)
+from nvs_envs.data.store import CLEAN_KEYS, DatasetError, PlayDataset, check_image_size, open_dataset
+from nvs_envs.data.writer import DatasetWriter
 from nvs_envs.pool import InProcessPool, Pool, ProcessPool, WorkerSpec
 from nvs_envs.provenance import package_version
 

@@ -28,10 +28,10 @@ from nvs_envs.data.lerobot.layout import (
 from nvs_envs.data.store import (
     Annotation,
     DatasetError,
-    DatasetWriter,
     check_image_size,
     frame_spec,
 )
+from nvs_envs.data.writer import DatasetWriter
 from nvs_envs.scene.variants import SCENES
 
 
