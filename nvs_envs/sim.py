@@ -113,6 +113,11 @@ class DeskSim:
     # ----------------------------------------------------------------- stepping
     def step(self, action: np.ndarray, absolute: bool = False) -> None:
         """Apply one control step. ``action`` is 7-D, already validated and clipped."""
+        self.actuate(action, absolute)
+        self.advance()
+
+    def actuate(self, action: np.ndarray, absolute: bool = False) -> None:
+        """Set the arm's joint targets and the gripper force for ``action`` without moving the physics."""
         if absolute:
             self.controller.apply_absolute(action[:3], action[3:6])
         else:
@@ -120,11 +125,19 @@ class DeskSim:
         q = self.controller.solve()
         self.gripper_action = 1.0 if action[6] > 0 else -1.0
         self._sync_actuators(q)
-        self._physics()
+
+    def advance(self, substeps: int = SUBSTEPS) -> None:
+        """Run ``substeps`` physics steps under the current controls, then update the lights.
+
+        The default is one control step; dm_control's Physics steps through here too.
+        """
+        if substeps < 1:
+            raise ValueError(f"substeps must be at least 1, got {substeps}")
+        self._physics(substeps)
         self._update_lights()
 
-    def _physics(self) -> None:
-        """SUBSTEPS mj_steps, then the position stage (poses, contacts) of the state reached.
+    def _physics(self, n: int) -> None:
+        """``n`` mj_steps, then the position stage (poses, contacts) of the state reached.
 
         mj_step leaves poses and contacts from before its last integration, so they are
         refreshed for observations, images and contact sets to describe the returned state.
@@ -134,7 +147,6 @@ class DeskSim:
         the same arithmetic on the same numbers.
         """
         m, d = self.model, self.data
-        n = SUBSTEPS
         if self._integrate is not None:
             mujoco.mj_checkPos(m, d)
             mujoco.mj_checkVel(m, d)

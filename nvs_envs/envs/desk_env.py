@@ -154,8 +154,20 @@ class DeskEnv(gym.Env):
         return self._observation(self._start), self._info(False)
 
     def step(self, action):
-        act = self._validate_action(action)
-        self.sim.step(act, absolute=self.action_mode == "absolute")
+        self.apply_action(action)
+        self.sim.advance()
+        return self.outcome()
+
+    def apply_action(self, action) -> None:
+        """Validate and clip ``action`` and set the controls of the next step; the physics stays put.
+
+        ``step`` is this, one control step of ``sim.advance`` and :meth:`outcome`; the
+        dm_control environment (:mod:`nvs_envs.dm`) makes the same three calls.
+        """
+        self.sim.actuate(self._validate_action(action), absolute=self.action_mode == "absolute")
+
+    def outcome(self) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
+        """What ``step`` returns for the state the simulation is in now."""
         now = self.sim.snapshot()
         success = bool(get_task(self.current_task).success(self._start, now))
         if self.reward_mode == "shaped":
