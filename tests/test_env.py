@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import importlib
 import pickle
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -260,3 +262,10 @@ def test_the_controller_checks_a_pose_is_within_reach_without_moving():
     np.testing.assert_array_equal(ctl.target_pos, target)
     np.testing.assert_array_equal(ctl.q_des, q_des)
     env.close()
+
+
+def test_the_dm_control_module_names_its_extra_where_dm_control_is_missing(monkeypatch):
+    monkeypatch.setitem(sys.modules, "dm_control", None)  # as in the envs-only install
+    monkeypatch.delitem(sys.modules, "nvs_envs.dm", raising=False)
+    with pytest.raises(ImportError, match=r"nvs-desk\[dm\]"):
+        importlib.import_module("nvs_envs.dm")
