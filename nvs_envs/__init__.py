@@ -3,9 +3,9 @@
 Importing the package registers the env ids (Gymnasium 1.x has no plugin entry points):
 ``nvs_envs/Desk-v0`` (language-conditioned, a feasible task per episode) and one id per
 task for single-task RL, e.g. ``nvs_envs/OpenDrawer-v0``. All take ``scene`` ("A".."D"),
-``obs_mode`` ("rgb", "rgbd", "state") and ``render_mode="rgb_array"``. ``nvs_envs/DeskChain-v0``
-is the long-horizon evaluation (one 5-task chain per episode, see
-:mod:`nvs_envs.evaluation.chain_env`).
+``obs_mode`` ("rgb", "rgbd", "state") and ``render_mode`` ("rgb_array", or "human" for MuJoCo's
+viewer window). ``nvs_envs/DeskChain-v0`` is the long-horizon evaluation (one 5-task chain per
+episode, see :mod:`nvs_envs.evaluation.chain_env`).
 """
 
 from __future__ import annotations

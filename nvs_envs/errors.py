@@ -15,3 +15,7 @@ class InvalidStateError(NvsEnvsError, ValueError):
 
 class InvalidActionError(NvsEnvsError, ValueError):
     """An action is malformed (shape, dtype, NaN/inf)."""
+
+
+class ViewerUnavailableError(NvsEnvsError, RuntimeError):
+    """The interactive viewer cannot open a window (no display, no GLFW)."""

@@ -8,6 +8,10 @@ episode terminates on success.
 
 Actions are 7-D: relative ``[dx, dy, dz, droll, dpitch, dyaw, gripper]`` in [-1, 1]
 (out-of-range values are clipped) or absolute ``[x, y, z, roll, pitch, yaw, gripper]``.
+
+``render_mode="human"`` shows the desk in MuJoCo's interactive viewer (:mod:`nvs_envs.viewer`):
+the window opens on reset, each step shows its state at ``render_fps`` real time, ``close``
+closes it.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from nvs_envs.tasks import (
     SymbolicState, feasible_tasks, get_task, sample_phrasing, symbolic_state,
 )
 from nvs_envs.envs.shaping import shaped_reward
+from nvs_envs.viewer import Viewer, check_display
 
 OBS_MODES = ("rgb", "rgbd", "state")
 ACTION_MODES = ("relative", "absolute")
@@ -55,7 +60,7 @@ class CameraInfo:
 class DeskEnv(gym.Env):
     """The CALVIN desk in MuJoCo as a Gymnasium env (see the module docstring)."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
 
     def __init__(self, scene: str = "D", obs_mode: str = "rgb", render_mode: str | None = None,
                  task: str | None = None, action_mode: str = "relative", reward: str = "sparse",
@@ -67,9 +72,11 @@ class DeskEnv(gym.Env):
             if value not in valid:
                 raise ValueError(f"unknown {what} {value!r}; valid: {', '.join(valid)}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"unknown render_mode {render_mode!r}; valid: rgb_array or None")
+            raise ValueError(f"unknown render_mode {render_mode!r}; valid: rgb_array, human or None")
         if task is not None:
             get_task(task)  # raises with the list of valid names
+        if render_mode == "human":
+            check_display()  # a headless machine fails here, before any work
         self.scene = str(scene).upper()
         self.obs_mode = obs_mode
         self.render_mode = render_mode
@@ -80,6 +87,7 @@ class DeskEnv(gym.Env):
         self.language = language and task is None
         self.sim = DeskSim(self.scene)
         self._renderer: Renderer | None = None
+        self._viewer: Viewer | None = None
         self._cam_ids = {
             "static": self.sim.model.cam(STATIC.name).id,
             "gripper": self.sim.model.cam(GRIPPER.name).id,
@@ -151,11 +159,15 @@ class DeskEnv(gym.Env):
             task = choices[int(self.np_random.integers(len(choices)))]
         self.current_task = task
         self.instruction = sample_phrasing(task, self.np_random, split=self.phrasing)
+        if self.render_mode == "human":
+            self.render()
         return self._observation(self._start), self._info(False)
 
     def step(self, action):
         self.apply_action(action)
         self.sim.advance()
+        if self.render_mode == "human":
+            self.render()
         return self.outcome()
 
     def apply_action(self, action) -> None:
@@ -178,9 +190,15 @@ class DeskEnv(gym.Env):
         return self._observation(now), float(reward), terminated, False, self._info(success)
 
     def render(self):
-        """Static view with the wrist view beside it (both 200 px high), for videos."""
+        """Static view with the wrist view beside it (both 200 px high), for videos; in human
+        mode, show the current state in the viewer window (opened on first use) and return None."""
         if self.render_mode is None:
-            gym.logger.warn("render() called without render_mode='rgb_array'")
+            gym.logger.warn("render() called without render_mode='rgb_array' or 'human'")
+            return None
+        if self.render_mode == "human":
+            if self._viewer is None:
+                self._viewer = Viewer(self.sim.model, self.sim.data, fps=self.metadata["render_fps"])
+            self._viewer.sync()
             return None
         static, _ = self.render_named("static")
         wrist, _ = self.render_named("gripper")
@@ -189,14 +207,23 @@ class DeskEnv(gym.Env):
         wrist = cv2.resize(wrist, (STATIC.height, STATIC.height), interpolation=cv2.INTER_NEAREST)
         return np.concatenate([static, wrist], axis=1)
 
+    @property
+    def viewer(self) -> Viewer | None:
+        """The viewer window of human mode (None before the first render and after close)."""
+        return self._viewer
+
     def close(self) -> None:
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
 
     def __getstate__(self):
         state = self.__dict__.copy()
-        state["_renderer"] = None  # GL contexts do not pickle; made again on first render
+        state["_renderer"] = None  # GL contexts and windows do not pickle; made again on first render
+        state["_viewer"] = None
         return state
 
     # ---------------------------------------------------------------- cameras
