@@ -8,12 +8,13 @@ pin their math libraries to one thread, exit when the parent dies, and get one j
 so the parent always knows which job each holds: a worker that dies mid-job is replaced and
 its job rerun (jobs are deterministic, so nothing is lost or counted twice), and a job that
 kills its worker ``max_deaths`` times ends the run with :class:`WorkerDiedError` naming it
-(or becomes ``on_lost(job, exitcode)``, e.g. a failed record). Another backend (Ray, say)
-implements the same :class:`Pool` protocol.
+(or becomes ``on_lost(job, exitcode)``, e.g. a failed record). :class:`nvs_envs.ray_pool.RayPool`
+implements the same protocol on Ray actors; :func:`make_pool` picks one by :class:`Backend`.
 """
 
 from __future__ import annotations
 
+import argparse
 import multiprocessing as mp
 import os
 import pickle
@@ -31,6 +32,7 @@ MAX_START_FAILURES = 3  # workers dying before they are ready: the set-up itself
 JOBS_PER_WORKER = 2  # jobs issued but not yet yielded, per worker: bounds the results held back for order
 THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "LP_NUM_THREADS")
 STOP_TIMEOUT_S = 10.0  # a stopping worker gets this long to finish before it is terminated
+BACKENDS = ("local", "ray")
 
 
 class WorkerDiedError(RuntimeError):
@@ -53,6 +55,35 @@ class WorkerSpec:
 
     def build(self) -> Callable[[Any], Any]:
         return self.factory(*self.args)
+
+
+@dataclass(frozen=True)
+class Backend:
+    """Where the workers run: ``local`` processes, or ``ray`` actors on the cluster at ``address``
+    (None: a Ray instance started for the run). Results do not depend on it."""
+
+    name: str = "local"
+    address: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.name not in BACKENDS:
+            raise ValueError(f"unknown backend {self.name!r}; valid: {', '.join(BACKENDS)}")
+        if self.address is not None and self.name != "ray":
+            raise ValueError(f"an address is for the ray backend, not {self.name!r}")
+
+
+def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--backend`` and ``--address``, the same in every command that runs a pool."""
+    parser.add_argument("--backend", default="local", choices=BACKENDS,
+                        help="local: worker processes here; ray: Ray actors (needs nvs-desk[ray]) (default: local)")
+    parser.add_argument("--address", default=None,
+                        help="ray backend: the cluster to join, e.g. 127.0.0.1:6379 from `ray start --head` "
+                             "or auto for the one on this machine (default: start a Ray instance for the run)")
+
+
+def backend_from(args: argparse.Namespace) -> Backend:
+    """The :class:`Backend` of parsed ``--backend`` / ``--address`` (ValueError for an address without ray)."""
+    return Backend(args.backend, args.address)
 
 
 class Pool(Protocol):
@@ -165,11 +196,46 @@ class _Process:
 
 @dataclass
 class _Map:
-    """The bookkeeping of one map_ordered call."""
+    """The bookkeeping of one map_ordered call, whatever the backend: jobs issued at most ``ahead``
+    of the next result, results handed out in job order, and the deaths of each job."""
 
+    source: Iterator[Any]
+    ahead: int
     queued: deque[tuple[int, Any]] = field(default_factory=deque)  # issued, waiting for a worker
     done: dict[int, Any] = field(default_factory=dict)  # finished, waiting for the earlier ones
     deaths: Counter[int] = field(default_factory=Counter)
+    issued: int = 0
+    next_out: int = 0
+    exhausted: bool = False
+
+    def next_results(self) -> Iterator[Any]:
+        """The finished results that come next in job order; then queue more jobs."""
+        while self.next_out in self.done:
+            yield self.done.pop(self.next_out)
+            self.next_out += 1
+        while not self.exhausted and self.issued - self.next_out < self.ahead:
+            try:
+                self.queued.append((self.issued, next(self.source)))
+                self.issued += 1
+            except StopIteration:
+                self.exhausted = True
+
+    @property
+    def finished(self) -> bool:
+        return self.exhausted and self.next_out == self.issued
+
+    def lost(self, job: tuple[int, Any], max_deaths: int, on_lost: Callable[[Any, Any], Any] | None,
+             cause: Any, message: str) -> None:
+        """A worker died running ``job``: queue it again, or after ``max_deaths`` deaths take
+        ``on_lost(job, cause)`` as its result, or raise WorkerDiedError(message)."""
+        position, payload = job
+        self.deaths[position] += 1
+        if self.deaths[position] < max_deaths:
+            self.queued.appendleft(job)
+        elif on_lost is not None:
+            self.done[position] = on_lost(payload, cause)
+        else:
+            raise WorkerDiedError(message)
 
 
 class ProcessPool:
@@ -191,20 +257,11 @@ class ProcessPool:
         self._start_failures = 0
 
     def map_ordered(self, jobs: Iterable[Any]) -> Iterator[Any]:
-        source, exhausted, issued, next_out = iter(jobs), False, 0, 0
-        state = _Map()
+        state = _Map(iter(jobs), JOBS_PER_WORKER * self.workers)
         try:
             while True:
-                while next_out in state.done:
-                    yield state.done.pop(next_out)
-                    next_out += 1
-                while not exhausted and issued - next_out < JOBS_PER_WORKER * self.workers:
-                    try:
-                        state.queued.append((issued, next(source)))
-                        issued += 1
-                    except StopIteration:
-                        exhausted = True
-                if exhausted and next_out == issued:
+                yield from state.next_results()
+                if state.finished:
                     return
                 busy = sum(p.job is not None for p in self._procs)
                 while len(self._procs) < min(self.workers, busy + len(state.queued)):
@@ -253,15 +310,9 @@ class ProcessPool:
                     raise RuntimeError(f"{self._start_failures} worker processes died while starting "
                                        f"(last exit code {code})")
             if p.job is not None:
-                position, job = p.job
-                state.deaths[position] += 1
-                if state.deaths[position] < self.max_deaths:
-                    state.queued.appendleft(p.job)
-                elif self.on_lost is not None:
-                    state.done[position] = self.on_lost(job, code)
-                else:
-                    raise WorkerDiedError(f"{self.label(job)} killed its worker process {self.max_deaths} times "
-                                          f"(last exit code {code})")
+                state.lost(p.job, self.max_deaths, self.on_lost, code,
+                           f"{self.label(p.job[1])} killed its worker process {self.max_deaths} times "
+                           f"(last exit code {code})")
 
     @staticmethod
     def _messages(p: _Process) -> list[tuple[str, Any]]:
@@ -293,3 +344,17 @@ class ProcessPool:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def make_pool(spec: WorkerSpec, workers: int, backend: Backend = Backend(), *, in_process: bool = False,
+              max_deaths: int = MAX_JOB_DEATHS, on_lost: Callable[[Any, int | None], Any] | None = None,
+              label: Callable[[Any], str] = repr) -> Pool:
+    """The pool of ``backend``: an :class:`InProcessPool` where ``in_process`` (local backend
+    only; Ray always runs jobs in actors), else ``workers`` processes or Ray actors."""
+    if backend.name == "ray":
+        from nvs_envs.ray_pool import RayPool
+
+        return RayPool(spec, workers, address=backend.address, max_deaths=max_deaths, on_lost=on_lost, label=label)
+    if in_process:
+        return InProcessPool(spec)
+    return ProcessPool(spec, workers, max_deaths=max_deaths, on_lost=on_lost, label=label)

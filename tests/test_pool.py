@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from nvs_envs.pool import InProcessPool, ProcessPool, WorkerDiedError, WorkerSpec
+from nvs_envs.evaluation import EvalConfig, cli, evaluate
+from nvs_envs.pool import Backend, InProcessPool, ProcessPool, WorkerDiedError, WorkerSpec, make_pool
 
 TESTS = str(Path(__file__).parent)
 
@@ -120,3 +121,23 @@ def test_busy_workers_exit_when_the_parent_dies(tmp_path):
     while time.time() < deadline and not all(_gone(p) for p in pids):
         time.sleep(0.1)
     assert all(_gone(p) for p in pids)
+
+
+def test_the_backend_picks_the_pool_and_a_missing_ray_names_the_extra(tmp_path, monkeypatch, capsys):
+    spec = WorkerSpec(Squarer, (str(tmp_path),))
+    assert isinstance(make_pool(spec, 2, in_process=True), InProcessPool)
+    with make_pool(spec, 2, Backend("local")) as pool:
+        assert isinstance(pool, ProcessPool) and list(pool.map_ordered([3])) == [9]
+    with pytest.raises(ValueError, match="unknown backend 'dask'; valid: local, ray"):
+        Backend("dask")
+    with pytest.raises(ValueError, match="an address is for the ray backend"):
+        Backend("local", "127.0.0.1:6379")
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
+    with pytest.raises(ImportError, match=r"needs Ray, which is not installed: pip install 'nvs-desk\[ray\]'"):
+        make_pool(spec, 2, Backend("ray"))
+    assert cli.main(["--num-chains", "1", "--backend", "ray", "--out", str(tmp_path / "e"), "--no-progress"]) == 2
+    assert "pip install 'nvs-desk[ray]'" in capsys.readouterr().err
+    assert cli.main(["--num-chains", "1", "--address", "127.0.0.1:6379", "--out", str(tmp_path / "f")]) == 2
+    assert "an address is for the ray backend" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="workers must be >= 1 with the ray backend, got 0"):
+        evaluate(EvalConfig(num_chains=1), workers=0, backend=Backend("ray"))  # no in-process Ray

@@ -23,6 +23,7 @@ import sys
 from collections.abc import Sequence
 
 from nvs_envs.data.store import COMPRESSIONS, DatasetError, open_dataset
+from nvs_envs.pool import add_backend_arguments, backend_from
 
 SUBCOMMANDS = ("collect", "render", "export", "import", "replay", "info")
 FORMATS = ("calvin", "lerobot")  # the layouts export writes and import reads
@@ -38,7 +39,8 @@ def _collect_parser() -> argparse.ArgumentParser:
     size.add_argument("--per-task", type=int, metavar="N",
                       help="collect until every task has N successful demonstrations: episode i starts with task "
                            "i mod (number of tasks), from a start where it is feasible")
-    p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--workers", type=int, default=1, help="worker processes, or Ray actors (default 1)")
+    add_backend_arguments(p)
     p.add_argument("--out", required=True, help="output .h5 file (resumed if it exists)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--depth", action="store_true", help="also record depth_static / depth_gripper")
@@ -98,7 +100,7 @@ def _collect(argv: Sequence[str]) -> None:
                            image_size=a.image_size, **kwargs)
     try:
         s = collect(config, a.out, episodes=a.episodes, steps=a.steps, per_task=a.per_task, workers=a.workers,
-                    compression=a.compression, progress=not a.no_progress)
+                    compression=a.compression, progress=not a.no_progress, backend=backend_from(a))
     except KeyboardInterrupt:
         print(f"\ninterrupted: {a.out} keeps every committed episode; rerun the same command to continue",
               file=sys.stderr)
@@ -122,6 +124,7 @@ def _render(argv: Sequence[str]) -> None:
     p.add_argument("--depth", action="store_true", help="also store depth (needs --image-size 0)")
     p.add_argument("--episodes", type=int, default=None, help="render only the first N episodes")
     p.add_argument("--workers", type=int, default=1)
+    add_backend_arguments(p)
     p.add_argument("--compression", choices=COMPRESSIONS, default="lzf")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
@@ -129,7 +132,7 @@ def _render(argv: Sequence[str]) -> None:
                           **({"novel_backend": a.novel_backend} if a.novel_backend is not None else {}))
     try:
         s = render_dataset(a.dataset, a.out, config, episodes=a.episodes, workers=a.workers,
-                           compression=a.compression, progress=not a.no_progress)
+                           compression=a.compression, progress=not a.no_progress, backend=backend_from(a))
     except KeyboardInterrupt:
         print(f"\ninterrupted: {a.out} keeps every committed episode; rerun the same command to continue",
               file=sys.stderr)
@@ -272,7 +275,7 @@ def main(argv: Sequence[str] | None = None) -> None:
            "info": _info}[command]
     try:
         run(args)
-    except (DatasetError, ValueError) as exc:
+    except (DatasetError, ValueError, ImportError) as exc:
         sys.exit(f"nvs-collect {command}: error: {exc}")
 
 

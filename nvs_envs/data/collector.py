@@ -31,7 +31,7 @@ from nvs_envs.data.replay import pack_state
 from nvs_envs.data.store import RGB_KEYS, Annotation, check_image_size, frame_keys
 from nvs_envs.data.writer import DatasetWriter
 from nvs_envs.images import resize_images
-from nvs_envs.pool import InProcessPool, Pool, ProcessPool, WorkerSpec
+from nvs_envs.pool import Backend, WorkerSpec, make_pool
 from nvs_envs.provenance import package_version
 from nvs_envs.scene.variants import SCENES
 from nvs_envs.tasks import TASK_NAMES, feasible_tasks, get_task, sample_phrasing, symbolic_state
@@ -306,14 +306,15 @@ class EpisodeWorker:
 
 def collect(config: CollectConfig, out: str | os.PathLike, *, episodes: int | None = None, steps: int | None = None,
             per_task: int | None = None, workers: int = 1, expert_factory: ExpertFactory | None = None,
-            compression: str = "lzf", progress: bool = True) -> CollectSummary:
+            compression: str = "lzf", progress: bool = True, backend: Backend = Backend()) -> CollectSummary:
     """Collect into ``out`` until it holds ``episodes`` episodes, at least ``steps`` steps, or
     (with ``config.cycle_tasks``) at least ``per_task`` successful demonstrations of every task.
 
     A file that exists is resumed (its config must match). ``workers`` > 1 runs episodes in
     that many spawned processes (``expert_factory`` must then be a module-level function);
-    ``workers`` = 1 runs them in this process. The result is the same either way: episodes
-    are written, and the target checked, in index order. A per-task run whose tasks are still
+    ``workers`` = 1 runs them in this process; ``backend=Backend("ray", address)`` runs them on
+    ``workers`` Ray actors. The result is the same every way: episodes are written, and the
+    target checked, in index order. A per-task run whose tasks are still
     short after MAX_CYCLES_PER_DEMO times ``per_task`` cycles over the tasks stops with an
     error that names them.
     """
@@ -328,6 +329,8 @@ def collect(config: CollectConfig, out: str | os.PathLike, *, episodes: int | No
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     _expert_config(config)  # a bad expert option fails here, not in a worker
+    episode_pool = make_pool(WorkerSpec(EpisodeWorker, (config, expert_factory)), workers, backend,
+                             in_process=workers == 1, label=lambda index: f"episode {index}")
     writer = DatasetWriter(out, file_config(config, expert_factory), depth=config.depth, novel=config.novel_view,
                            images=config.images, clean=config.clean_actions, compression=compression,
                            image_size=config.image_size)
@@ -366,9 +369,6 @@ def collect(config: CollectConfig, out: str | os.PathLike, *, episodes: int | No
     bar = tqdm(total=total, initial=min(progress_now(), total), desc=f"collect {os.fspath(out)}",
                unit={"steps": "step", "episodes": "ep", "per_task": "demo"}[mode], disable=not progress,
                dynamic_ncols=True)
-    spec = WorkerSpec(EpisodeWorker, (config, expert_factory))
-    episode_pool: Pool = (InProcessPool(spec) if workers == 1 else
-                          ProcessPool(spec, workers, label=lambda index: f"episode {index}"))
     try:
         while not reached():  # a step-mode round ends when the episodes issued are expected to reach the target
             for data in episode_pool.map_ordered(_indices(writer, episodes, steps, config.max_episode_steps)):

@@ -24,7 +24,7 @@ from nvs_envs.data.collector import NOVEL_BACKEND, _env, check_novel_backend, no
 from nvs_envs.data.replay import unpack_state
 from nvs_envs.data.store import CLEAN_KEYS, DatasetError, PlayDataset, check_image_size, open_dataset
 from nvs_envs.data.writer import DatasetWriter
-from nvs_envs.pool import InProcessPool, Pool, ProcessPool, WorkerSpec
+from nvs_envs.pool import Backend, WorkerSpec, make_pool
 from nvs_envs.provenance import package_version
 
 STATE_TOLERANCE = 1e-5  # largest |replayed - recorded| state entry accepted (an exact replay gives 0)
@@ -100,15 +100,17 @@ class RenderSummary:
 
 def render_dataset(src: str | os.PathLike, out: str | os.PathLike, config: RenderConfig = RenderConfig(), *,
                    episodes: int | None = None, workers: int = 1, compression: str = "lzf",
-                   progress: bool = True) -> RenderSummary:
+                   progress: bool = True, backend: Backend = Backend()) -> RenderSummary:
     """Write ``out``: the first ``episodes`` episodes of ``src`` (all by default) with images.
 
     Resumable: an existing ``out`` made from the same source and config continues after its
-    last episode. Episodes render in ``workers`` spawned processes (1: in this one) and are
-    written in order, so the file is the same whatever the number of workers.
+    last episode. Episodes render in ``workers`` spawned processes (1: in this one) or Ray
+    actors (``backend``) and are written in order, so the file is the same whatever the workers.
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
+    episode_pool = make_pool(WorkerSpec(RenderWorker, (os.fspath(src), config)), workers, backend,
+                             in_process=workers == 1, label=lambda index: f"episode {index}")
     source = open_dataset(src)
     if "rgb_static" in source.keys:
         raise ValueError(f"{src} already has camera images")
@@ -136,9 +138,6 @@ def render_dataset(src: str | os.PathLike, out: str | os.PathLike, config: Rende
         bar.update(1)
         bar.set_postfix_str(f"{writer.n_frames} frames")
 
-    spec = WorkerSpec(RenderWorker, (os.fspath(src), config))
-    episode_pool: Pool = (InProcessPool(spec) if workers == 1 else
-                          ProcessPool(spec, workers, label=lambda index: f"episode {index}"))
     try:
         for index, frames in zip(range(start, total), episode_pool.map_ordered(range(start, total))):
             write(index, frames)

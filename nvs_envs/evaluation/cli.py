@@ -3,6 +3,7 @@
     nvs-eval --agent expert --num-chains 100 --workers 2 --out outputs/expert_D
     nvs-eval --agent outputs/nvspolicy/ckpt.pt --scene D --nvs --out outputs/nvs_D_s0 --seed 0
     nvs-eval --agent expert --out outputs/expert_D --resume        # finish a killed run
+    nvs-eval --agent expert --workers 8 --backend ray --address 127.0.0.1:6379 --out outputs/expert_D
     nvs-eval --agent runs/state_D/checkpoint.pt --protocol tasks --starts 20 --obs-mode state   # per task
     nvs-compare "NVSPolicy=outputs/nvs_D_s*/results.json" "HULC=outputs/hulc_D_s*/results.json"
 """
@@ -24,6 +25,7 @@ from nvs_envs.evaluation.results import compare_table, format_table
 from nvs_envs.evaluation.runner import NVS_WRAPPER, PHRASINGS, EvalConfig, evaluate
 from nvs_envs.evaluation.sequences import NUM_CHAINS
 from nvs_envs.evaluation.tasks_eval import TaskEvalConfig, evaluate_tasks, format_tasks_table
+from nvs_envs.pool import add_backend_arguments, backend_from
 from nvs_envs.provenance import differing
 from nvs_envs.scene.variants import SCENES
 
@@ -36,7 +38,9 @@ def _parser() -> argparse.ArgumentParser:
                         "(default: expert)")
     p.add_argument("--num-chains", type=int, default=NUM_CHAINS,
                    help=f"the first N of the {NUM_CHAINS} fixed chains (default: all)")
-    p.add_argument("--workers", type=int, default=1, help="worker processes; 0 runs in this process (default: 1)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="worker processes (or Ray actors); 0 runs in this process (default: 1)")
+    add_backend_arguments(p)
     p.add_argument("--scene", default="D", type=str.upper, choices=list(SCENES), help="scene (default: D)")
     p.add_argument("--out", default=None, help="results folder (default: outputs/eval_<agent>_<scene>)")
     p.add_argument("--resume", action="store_true", help="continue the results in --out, skipping finished chains")
@@ -78,7 +82,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                             wrappers=(NVS_WRAPPER,) if args.nvs else ())
         out = Path(args.out) if args.out else _default_out(args.agent, args.scene)
         results = evaluate(config, out, workers=args.workers, resume=args.resume, video=args.video,
-                           progress=not args.no_progress)
+                           progress=not args.no_progress, backend=backend_from(args))
     except (ValueError, FileNotFoundError, FileExistsError, ImportError) as exc:
         print(f"nvs-eval: error: {exc}", file=sys.stderr)
         return 2
@@ -86,7 +90,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(format_table(results, title=title))
     timing = results["timing"]
     if timing["chains_per_minute"]:
-        print(f"\n{timing['chains_run']} chains in {timing['wall_s']:.1f} s with {timing['workers']} worker(s): "
+        print(f"\n{timing['chains_run']} chains in {timing['wall_s']:.1f} s with {timing['workers']} "
+              f"{timing['backend']} worker(s): "
               f"{timing['chains_per_minute']:.1f} chains/min")
     print(f"results: {out / 'results.json'}, {out / 'results.png'}, {out / 'chains.jsonl'}")
     return 0
@@ -100,7 +105,7 @@ def _tasks_main(args: argparse.Namespace, obs_mode: str) -> int:
                                 wrappers=(NVS_WRAPPER,) if args.nvs else ())
         out = Path(args.out) if args.out else Path(f"{_default_out(args.agent, args.scene)}_tasks")
         results = evaluate_tasks(config, out, workers=args.workers, resume=args.resume,
-                                 progress=not args.no_progress)
+                                 progress=not args.no_progress, backend=backend_from(args))
     except (ValueError, FileNotFoundError, FileExistsError, ImportError) as exc:
         print(f"nvs-eval: error: {exc}", file=sys.stderr)
         return 2

@@ -20,6 +20,7 @@ from nvs_envs import EP_LEN
 from nvs_envs.envs.desk_env import OBS_MODES
 from nvs_envs.evaluation.eval_reset import SETTLE_STEPS
 from nvs_envs.evaluation.sequences import NUM_CHAINS, SEQUENCE_SEED, chains_digest, sample_chains
+from nvs_envs.pool import Backend
 from nvs_envs.provenance import package_version
 from nvs_envs.scene.variants import SCENES
 
@@ -74,6 +75,13 @@ def check_run_fields(config: Any) -> None:
     if int(config.seed) < 0:
         raise ValueError(f"seed must be a non-negative integer, got {config.seed}")
     object.__setattr__(config, "wrappers", tuple(WrapperSpec.parse(w) for w in config.wrappers))
+
+
+def check_workers(workers: int, backend: Backend) -> None:
+    """An evaluation's ``workers``: >= 0 locally (0: in this process), >= 1 on Ray (actors only)."""
+    least = 1 if backend.name == "ray" else 0
+    if int(workers) < least:
+        raise ValueError(f"workers must be >= {least} with the {backend.name} backend, got {workers}")
 
 
 @dataclass(frozen=True)

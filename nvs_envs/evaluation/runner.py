@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from nvs_envs.evaluation.agents import AgentSource, check_agent_spec
 from nvs_envs.evaluation.config import (
-    NVS_WRAPPER, PHRASINGS, RESULTS_VERSION, EvalConfig, WrapperSpec, chain_seed, check_run_fields,
+    NVS_WRAPPER, PHRASINGS, RESULTS_VERSION, EvalConfig, WrapperSpec, chain_seed, check_run_fields, check_workers,
 )
 from nvs_envs.evaluation.results import plot_results, summarize
 from nvs_envs.evaluation.rollout import make_env, run_chain, video_for
@@ -32,7 +32,7 @@ from nvs_envs.evaluation.sequences import Chain, sample_chains
 from nvs_envs.evaluation.store import (
     MemoryStore, ResultStore, check_stored_config, load_records, repair_tail, result_versions,
 )
-from nvs_envs.pool import InProcessPool, Pool, ProcessPool, WorkerSpec, single_thread_workers
+from nvs_envs.pool import Backend, WorkerSpec, make_pool, single_thread_workers
 
 __all__ = [
     "NVS_WRAPPER", "PHRASINGS", "RESULTS_VERSION", "EvalConfig", "ResultStore", "WrapperSpec", "chain_seed",
@@ -59,9 +59,9 @@ class ChainWorker:
 
 
 def _died_record(chain: Chain, exitcode: int | None) -> dict[str, Any]:
+    how = "died" if exitcode is None else f"exited with code {exitcode}"
     return {"chain": chain.index, "state_index": chain.state_index, "tasks": list(chain.tasks), "length": 0,
-            "steps": [0], "reason": f"worker_died: the worker running it exited with code {exitcode}, "
-                                    f"{MAX_CHAIN_DEATHS} times"}
+            "steps": [0], "reason": f"worker_died: the worker running it {how}, {MAX_CHAIN_DEATHS} times"}
 
 
 def _postfix(records: Iterable[Mapping[str, Any]]) -> str:
@@ -71,14 +71,14 @@ def _postfix(records: Iterable[Mapping[str, Any]]) -> str:
 
 # ----------------------------------------------------------------- the evaluation
 def evaluate(config: EvalConfig, out: str | Path | None = None, *, workers: int = 1, resume: bool = False,
-             video: int = 0, progress: bool = True) -> dict[str, Any]:
+             video: int = 0, progress: bool = True, backend: Backend = Backend()) -> dict[str, Any]:
     """Run (or finish) the evaluation of ``config``; the results dict (also ``<out>/results.json``).
 
     ``workers=0`` runs in this process (no protection against a crash); ``workers>=1`` spawns
-    that many processes. ``video=K`` records ``<out>/videos/chain_XXXX.mp4`` for chains 0..K-1.
+    that many processes, or Ray actors with ``backend=Backend("ray", address)``. ``video=K``
+    records ``<out>/videos/chain_XXXX.mp4`` for chains 0..K-1.
     """
-    if int(workers) < 0:
-        raise ValueError(f"workers must be >= 0, got {workers}")
+    check_workers(workers, backend)
     if int(video) < 0:
         raise ValueError(f"video must be >= 0 chains, got {video}")
     if video and out is None:
@@ -102,9 +102,8 @@ def evaluate(config: EvalConfig, out: str | Path | None = None, *, workers: int 
     start = time.perf_counter()
     try:
         spec = WorkerSpec(ChainWorker, (config, video_dir, int(video)))
-        pool: Pool = (InProcessPool(spec) if workers == 0 else
-                      ProcessPool(spec, int(workers), max_deaths=MAX_CHAIN_DEATHS, on_lost=_died_record))
-        with pool:
+        with make_pool(spec, int(workers), backend, in_process=workers == 0, max_deaths=MAX_CHAIN_DEATHS,
+                       on_lost=_died_record) as pool:
             for record in pool.map_ordered(todo):
                 on_record(record)
     finally:
@@ -113,7 +112,8 @@ def evaluate(config: EvalConfig, out: str | Path | None = None, *, workers: int 
     wall = time.perf_counter() - start
     results = {"config": config_json, "versions": result_versions(config.agent),
                **summarize(store.records.values()),
-               "timing": {"workers": int(workers), "chains_run": len(todo), "wall_s": round(wall, 3),
+               "timing": {"backend": backend.name, "workers": int(workers), "chains_run": len(todo),
+                          "wall_s": round(wall, 3),
                           "chains_per_minute": round(60 * len(todo) / wall, 2) if todo and wall > 0 else None}}
     if out is not None:
         Path(out, "results.json").write_text(json.dumps(results, indent=2) + "\n")

@@ -25,10 +25,10 @@ from tqdm import tqdm
 from nvs_envs import EP_LEN
 from nvs_envs.envs.desk_env import DeskEnv
 from nvs_envs.evaluation.agents import AgentSource, check_agent_spec
-from nvs_envs.evaluation.config import WrapperSpec, check_run_fields
+from nvs_envs.evaluation.config import WrapperSpec, check_run_fields, check_workers
 from nvs_envs.evaluation.rollout import check_action, fault_reason
 from nvs_envs.evaluation.store import MemoryStore, ResultStore, result_versions
-from nvs_envs.pool import InProcessPool, Pool, ProcessPool, WorkerSpec
+from nvs_envs.pool import Backend, WorkerSpec, make_pool
 from nvs_envs.provenance import package_version
 from nvs_envs.tasks import TASK_NAMES
 
@@ -175,15 +175,16 @@ def plot_tasks(summary: Mapping[str, Any], path: str | Path, title: str = "") ->
 
 
 def evaluate_tasks(config: TaskEvalConfig, out: str | Path | None = None, *, workers: int = 1, resume: bool = False,
-                   progress: bool = True) -> dict[str, Any]:
+                   progress: bool = True, backend: Backend = Backend()) -> dict[str, Any]:
     """Run (or finish) the per-task evaluation of ``config``; the results dict (also ``<out>/tasks.json``).
 
-    ``workers=0`` runs in this process, ``workers>=1`` on a :class:`~nvs_envs.pool.ProcessPool`
-    of that many (the records and ``episodes.jsonl`` do not depend on the number)."""
-    if int(workers) < 0:
-        raise ValueError(f"workers must be >= 0, got {workers}")
+    ``workers=0`` runs in this process, ``workers>=1`` on that many processes or, with
+    ``backend``, Ray actors (the records and ``episodes.jsonl`` depend on neither)."""
+    check_workers(workers, backend)
     check_agent_spec(config.agent)
     config_json = config.to_json()
+    pool = make_pool(WorkerSpec(TaskWorker, (config,)), int(workers), backend, in_process=workers == 0,
+                     label=lambda job: f"start {job[1]} of {job[0]}")
     store = (ResultStore(out, config_json, resume, name="episodes.jsonl", key=episode_key) if out is not None
              else MemoryStore(episode_key))
     records = store.records
@@ -191,9 +192,6 @@ def evaluate_tasks(config: TaskEvalConfig, out: str | Path | None = None, *, wor
     bar = tqdm(total=len(config.tasks) * config.starts, initial=len(records), unit="ep", disable=not progress,
                desc=f"tasks ({config.agent}, {config.scene})", dynamic_ncols=True)
     start = time.perf_counter()
-    spec = WorkerSpec(TaskWorker, (config,))
-    pool: Pool = (InProcessPool(spec) if workers == 0 else
-                  ProcessPool(spec, int(workers), label=lambda job: f"start {job[1]} of {job[0]}"))
     try:
         for rec in pool.map_ordered(jobs):
             store.add(rec)
@@ -206,7 +204,8 @@ def evaluate_tasks(config: TaskEvalConfig, out: str | Path | None = None, *, wor
     wall = time.perf_counter() - start
     results = {"config": config_json, "versions": result_versions(config.agent),
                **summarize_tasks(records, config.tasks),
-               "timing": {"workers": int(workers), "episodes_run": len(jobs), "wall_s": round(wall, 3)}}
+               "timing": {"backend": backend.name, "workers": int(workers), "episodes_run": len(jobs),
+                          "wall_s": round(wall, 3)}}
     if out is not None:
         out = Path(out)
         (out / "tasks.json").write_text(json.dumps(results, indent=2) + "\n")
