@@ -43,6 +43,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--device", default=None, help="torch device (default: cuda if present, else cpu)")
     p.add_argument("--steps", type=int, default=None, help="override the preset's policy steps")
+    p.add_argument("--ema", type=float, default=None, metavar="DECAY",
+                   help="checkpoints hold the weights' exponential moving average with this decay per step "
+                        "(e.g. 0.999; default: the preset's, 0: the raw weights)")
     p.add_argument("--novel-angle", type=_angle, default=None,
                    help="NVSPolicy: the novel-view angle setting of the data ('adaptive' or degrees); "
                         "default: read from the dataset's collection config")
@@ -89,6 +92,13 @@ def config_fields(model: str, items: list[str]) -> dict[str, Any]:
     return out
 
 
+
+def _preset_overrides(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The preset fields that the command line sets (--steps, --ema)."""
+    given = {"steps": args.steps, "ema": args.ema}
+    return {k: v for k, v in given.items() if v is not None} or None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     import torch
@@ -111,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     try:
         ckpt = train(args.data, args.model, args.preset, args.seed, args.out, args.resume, device=args.device,
-                     preset_overrides={"steps": args.steps} if args.steps else None, model_overrides=model_overrides,
+                     preset_overrides=_preset_overrides(args), model_overrides=model_overrides,
                      scenes=args.scenes, vae_from=args.vae_from)
     except (FileExistsError, FileNotFoundError, ValueError, RuntimeError) as exc:
         print(f"nvs-train: {exc}", file=sys.stderr)

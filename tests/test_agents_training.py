@@ -160,6 +160,26 @@ def test_deterministic_and_resumable(store, tmp_path):
     assert not torch.equal(load_checkpoint(other)["state_dict"]["head.proj.weight"], sa["head.proj.weight"])
 
 
+def test_checkpoints_hold_the_weights_moving_average_and_resume_exactly(store, tmp_path):
+    lang, ema = FakeLanguage(), {**FAST, "ema": 0.5}
+    raw = train(store, "gcbc", "smoke", seed=3, out=tmp_path / "raw", language=lang, progress=False,
+                preset_overrides=FAST)
+    whole = train(store, "gcbc", "smoke", seed=3, out=tmp_path / "a", language=lang, progress=False,
+                  preset_overrides=ema)
+    train(store, "gcbc", "smoke", seed=3, out=tmp_path / "b", language=lang, progress=False,
+          preset_overrides={**ema, "steps": 6})
+    resumed = train(store, "gcbc", "smoke", seed=3, out=tmp_path / "b", resume=True, language=lang, progress=False,
+                    preset_overrides={"steps": FAST["steps"]})  # the run's own averaging goes on
+    sr, sa, sb = (load_checkpoint(p) for p in (raw, whole, resumed))
+    assert _rows(tmp_path / "raw") == _rows(tmp_path / "a")  # averaging changes what is saved, not the training
+    for k in sa["state_dict"]:
+        torch.testing.assert_close(sa["state_dict"][k], sb["state_dict"][k], rtol=0, atol=0)
+        torch.testing.assert_close(sa["train"]["raw_weights"][k], sr["state_dict"][k], rtol=0, atol=0)
+    key = "head.proj.weight"
+    assert not torch.equal(sa["state_dict"][key], sr["state_dict"][key])
+    assert sa["train"]["preset"]["ema"] == 0.5
+
+
 def test_checkpoint_errors(tmp_path):
     model = make_model("gcbc")
     path = save_checkpoint(tmp_path / "m.pt", model, "gcbc", {"x": [1.0]})

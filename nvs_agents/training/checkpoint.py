@@ -29,14 +29,16 @@ class CheckpointError(ValueError):
 
 
 def save_checkpoint(path: str | Path, model: PolicyModel, variant: str, stats: dict[str, Any],
-                    train: dict[str, Any] | None = None, metadata: dict[str, Any] | None = None) -> Path:
-    """Write ``model`` (config + weights), its stats and the train state to ``path`` atomically."""
+                    train: dict[str, Any] | None = None, metadata: dict[str, Any] | None = None,
+                    weights: dict[str, torch.Tensor] | None = None) -> Path:
+    """Write ``model`` (config + weights, or ``weights`` in their place, e.g. their moving average),
+    its stats and the train state to ``path`` atomically."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "model": model.name, "model_version": model.version,
         "variant": variant, "config": dataclasses.asdict(model.config),
-        "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+        "state_dict": {k: v.detach().cpu() for k, v in (weights or model.state_dict()).items()},
         "stats": stats, "train": train or {}, "metadata": metadata or {}, "versions": versions("torch"),
     }
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")

@@ -6,7 +6,10 @@ the frozen encoder and trains the policy and student on those cached posteriors 
 ``policy``); every other model has the ``policy`` stage only, encoders trained end to end.
 AdamW throughout. One file, ``<out>/checkpoint.pt``, holds everything (see checkpoint.py) and
 is rewritten every ``ckpt_every`` steps and at the end of each stage, together with
-``loss.csv`` and ``loss.png``. ``resume=True`` continues a run from that file, with the model,
+``loss.csv`` and ``loss.png``. With a preset's ``ema`` the file holds the exponential moving
+average of each stage's weights (what an agent loads; the raw weights travel in the train
+state), which measured better than the last weights (docs/learning.md).
+``resume=True`` continues a run from that file, with the model,
 optimizer and all random streams restored, so an interrupted run ends where an uninterrupted
 one would (on CPU, where torch is deterministic; all draws come from the seed). Raising a
 preset's step counts and resuming extends a finished run.
@@ -54,11 +57,13 @@ class Preset:
     grad_clip: float = 1.0
     log_every: int = 50
     ckpt_every: int = 1000
+    ema: float = 0.0  # decay per step of the weights' moving average that checkpoints hold (0: the raw weights);
+    # it warms up as (1 + step) / (10 + step) until it reaches this
 
     def __post_init__(self) -> None:
         sizes = (self.steps, self.batch_size, self.image_batch_size, self.state_batch_size, self.vae_batch,
                  self.log_every, self.ckpt_every)
-        if min(sizes) < 1 or self.vae_steps < 0:
+        if min(sizes) < 1 or self.vae_steps < 0 or not 0 <= self.ema < 1:
             raise ValueError(f"invalid preset {self}")
 
 
@@ -68,10 +73,11 @@ PRESETS: dict[str, Preset] = {
                     vae_batch=8, n_pairs=32, lr=1e-3, vae_lr=1e-3, log_every=2, ckpt_every=20),
     # at most about two hours on 2 CPU cores per model (measured in the report)
     "cpu": Preset("cpu", steps=6000, batch_size=32, image_batch_size=8, state_batch_size=256, vae_steps=1500,
-                  vae_batch=16, n_pairs=3000, lr=3e-4, vae_lr=3e-4, log_every=50, ckpt_every=500),
+                  vae_batch=16, n_pairs=3000, lr=3e-4, vae_lr=3e-4, log_every=50, ckpt_every=500, ema=0.999),
     # the paper's scale, for a GPU
     "full": Preset("full", steps=200_000, batch_size=64, image_batch_size=32, state_batch_size=1024,
-                   vae_steps=50_000, vae_batch=64, n_pairs=40_000, lr=1e-4, log_every=200, ckpt_every=5000),
+                   vae_steps=50_000, vae_batch=64, n_pairs=40_000, lr=1e-4, log_every=200, ckpt_every=5000,
+                   ema=0.999),
 }
 
 
@@ -136,13 +142,25 @@ class _Run:
             self.rng.bit_generator.state = train_state["rng"]["numpy"]
             torch.set_rng_state(train_state["rng"]["torch"])
             self.gen.set_state(train_state["rng"]["generator"])
+        self.ema: dict[str, torch.Tensor] | None = None
+        if preset.ema > 0:  # averaged from the checkpoint's weights on
+            self.ema = {k: v.detach().clone() for k, v in model.state_dict().items() if v.is_floating_point()}
+        raw = self.state.pop("raw_weights", None)
+        if raw is not None:  # a checkpoint that holds averaged weights: training goes on from the raw ones
+            model.load_state_dict(raw)
 
     def save(self) -> None:
         self.state["rng"] = {"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state(),
                              "generator": self.gen.get_state()}
         self.state["preset"] = dataclasses.asdict(self.preset)
+        weights = None
+        if self.ema is not None:
+            raw = {k: v.detach().cpu().clone() for k, v in self.model.state_dict().items()}
+            weights = {**raw, **{k: v.cpu() for k, v in self.ema.items()}}
+            self.state["raw_weights"] = raw
         save_checkpoint(self.out / CHECKPOINT, self.model, self.variant, self.stats.to_dict(), self.state,
-                        self.metadata)
+                        self.metadata, weights=weights)
+        self.state.pop("raw_weights", None)
         write_curves(self.state["history"], self.out)
 
     def stage(self, name: str, steps: int, module: torch.nn.Module, lr: float,
@@ -152,6 +170,8 @@ class _Run:
         start = int(self.state["steps"].get(name, 0))
         if start >= steps:
             return
+        if self.ema is not None and start == 0:  # each stage averages its own steps (a frozen part stays exact)
+            self.ema = {k: v.detach().clone() for k, v in self.model.state_dict().items() if v.is_floating_point()}
         groups = param_groups(module)
         opt = torch.optim.AdamW([q for g in groups for q in g], lr=lr, weight_decay=p.weight_decay)
         saved = self.state.get("optimizer")
@@ -168,6 +188,8 @@ class _Run:
             for group in groups:
                 torch.nn.utils.clip_grad_norm_(group, p.grad_clip)
             opt.step()
+            if self.ema is not None:
+                self._update_ema(step)
             for k, v in out.items():
                 acc[k].append(float(v.detach()))
             done = step + 1
@@ -180,6 +202,16 @@ class _Run:
                 self.state["steps"][name] = done
                 self.state["optimizer"] = {"stage": name, "state": opt.state_dict()}
                 self.save()
+
+
+    @torch.no_grad()
+    def _update_ema(self, step: int) -> None:
+        """One step of the average; its decay warms up as (1 + step) / (10 + step) until it reaches the
+        preset's, so that a short run's average is not dominated by its first weights."""
+        d = min(self.preset.ema, (1 + step) / (10 + step))
+        for k, v in self.model.state_dict().items():
+            if k in self.ema:
+                self.ema[k].mul_(d).add_(v.detach(), alpha=1.0 - d)
 
 
 def param_groups(module: torch.nn.Module) -> list[list[torch.nn.Parameter]]:
@@ -275,6 +307,8 @@ def train(data: str | Path | Store, variant: str, preset: str = "smoke", seed: i
             raise ValueError(f"{ckpt} trains {payload['variant']!r}, not {variant!r}")
         model = build_model(payload)
         seed = int(payload["train"].get("seed", seed))  # a resumed run keeps its own seed and scenes
+        if "ema" not in (preset_overrides or {}):  # ... and its weight averaging
+            p = dataclasses.replace(p, ema=float(payload["train"].get("preset", {}).get("ema", 0.0)))
         scenes = payload["metadata"].get("scenes", scenes)
     else:
         torch.manual_seed(seed)
