@@ -332,6 +332,30 @@ def test_results_do_not_depend_on_the_number_of_workers(tmp_path):
     assert len(set(lengths)) > 1  # the cheat agent makes a non-trivial comparison
 
 
+@pytest.mark.parametrize("agent", ["test_benchmark:make_cheat_agent", "test_benchmark:make_faulty_agent"])
+def test_results_do_not_depend_on_stepping_envs_together(tmp_path, agent):
+    reference = evaluate(_cfg(9, agent), tmp_path / "b1", workers=0, progress=False)
+    for name, workers, batch in (("b4", 0, 4), ("w2b3", 2, 3)):
+        run = evaluate(_cfg(9, agent), tmp_path / name, workers=workers, batch=batch, progress=False)
+        assert (tmp_path / name / "chains.jsonl").read_text() == (tmp_path / "b1" / "chains.jsonl").read_text()
+        assert {k: v for k, v in run.items() if k != "timing"} == {k: v for k, v in reference.items() if k != "timing"}
+        assert run["timing"]["batch"] == batch
+    if agent.endswith("cheat_agent"):
+        assert len({r["length"] for r in _by_chain(tmp_path / "b1")}) > 1  # chains end at different steps
+    else:
+        assert len({r["reason"].split(":")[0] for r in _by_chain(tmp_path / "b1")}) > 3  # faults stay per chain
+
+
+def test_a_dying_worker_of_a_batch_has_its_chains_rerun(tmp_path, monkeypatch):
+    monkeypatch.setenv("NVS_TEST_DIE_MARKER", str(tmp_path / "died"))
+    evaluate(_cfg(6, "test_benchmark:make_dying_agent"), tmp_path / "run", workers=2, batch=2, progress=False)
+    assert (tmp_path / "died").exists()
+    evaluate(_cfg(6), tmp_path / "ref", workers=0, progress=False)
+    assert _by_chain(tmp_path / "run") == _by_chain(tmp_path / "ref")
+    with pytest.raises(ValueError, match="batch must be an integer >= 1"):
+        evaluate(_cfg(2), None, workers=0, batch=0, progress=False)
+
+
 def test_the_seed_drives_the_runs_randomness(tmp_path):
     for name, seed in (("a", 0), ("b", 1), ("c", 1)):
         evaluate(_cfg(seed=seed), tmp_path / name, workers=0, progress=False)

@@ -7,6 +7,7 @@ puts this folder on their PYTHONPATH, and names a marker file for the agents tha
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -25,8 +26,10 @@ ray = pytest.importorskip("ray", reason="the ray backend needs Ray: pip install 
 
 from nvs_envs.data import open_dataset  # noqa: E402
 from nvs_envs.data.collector import collect  # noqa: E402
+from nvs_envs.data.render import RenderConfig, render_dataset  # noqa: E402
 from nvs_envs.evaluation import EvalConfig, evaluate  # noqa: E402
 from nvs_envs.evaluation.runner import load_records  # noqa: E402
+from nvs_envs.evaluation.tasks_eval import TaskEvalConfig, evaluate_tasks  # noqa: E402
 from nvs_envs.pool import Backend, WorkerDiedError, WorkerSpec  # noqa: E402
 from nvs_envs.ray_pool import RayPool  # noqa: E402
 from test_data import TINY, ButtonPresser  # noqa: E402
@@ -98,9 +101,11 @@ def test_ray_and_local_write_the_same_results_chain_by_chain(marker, tmp_path):
           f"{on_ray['timing']['chains_per_minute']} on Ray")
 
 
-def test_a_killed_actor_is_replaced_and_no_chain_is_lost_or_repeated(marker, tmp_path):
+@pytest.mark.parametrize("batch", [1, 2])
+def test_a_killed_actor_is_replaced_and_no_chain_is_lost_or_repeated(marker, tmp_path, batch):
     n = 5
-    evaluate(_cfg(n, "test_benchmark:make_dying_agent"), tmp_path / "run", workers=2, progress=False, backend=RAY)
+    evaluate(_cfg(n, "test_benchmark:make_dying_agent"), tmp_path / "run", workers=2, progress=False, backend=RAY,
+             batch=batch)
     assert marker.exists()  # chain 1 killed its actor once
     lines = (tmp_path / "run" / "chains.jsonl").read_text().splitlines()
     assert [json.loads(line)["chain"] for line in lines] == list(range(n))
@@ -141,6 +146,23 @@ def test_collection_on_ray_writes_the_same_file(marker, tmp_path):
     with open_dataset(local) as a, open_dataset(on_ray) as b:
         assert a.episodes == b.episodes and a.annotations == b.annotations and a.config == b.config
         assert a.n_frames > 0
+        for k in a.keys:
+            np.testing.assert_array_equal(a.read(k, 0, a.n_frames), b.read(k, 0, b.n_frames))
+
+
+def test_per_task_evaluation_and_rendering_on_ray_write_the_same_files(marker, tmp_path):
+    config = TaskEvalConfig(agent="random", starts=2, tasks=("turn_on_led", "open_drawer"), ep_len=10, seed=3)
+    evaluate_tasks(config, tmp_path / "local", workers=1, progress=False)
+    on_ray = evaluate_tasks(config, tmp_path / "ray", workers=2, batch=2, progress=False, backend=RAY)
+    assert (tmp_path / "local" / "episodes.jsonl").read_text() == (tmp_path / "ray" / "episodes.jsonl").read_text()
+    assert on_ray["timing"]["backend"] == "ray" and on_ray["episodes"] == 4
+    src = tmp_path / "state.h5"
+    collect(dataclasses.replace(TINY, images=False), src, episodes=2, workers=1, expert_factory=ButtonPresser,
+            progress=False)
+    render_dataset(src, tmp_path / "local.h5", RenderConfig(image_size=32), workers=1, progress=False)
+    render_dataset(src, tmp_path / "ray.h5", RenderConfig(image_size=32), workers=2, progress=False, backend=RAY)
+    with open_dataset(tmp_path / "local.h5") as a, open_dataset(tmp_path / "ray.h5") as b:
+        assert a.episodes == b.episodes and "rgb_static" in a.keys and a.keys == b.keys
         for k in a.keys:
             np.testing.assert_array_equal(a.read(k, 0, a.n_frames), b.read(k, 0, b.n_frames))
 

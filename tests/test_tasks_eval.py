@@ -42,6 +42,16 @@ def test_results_do_not_depend_on_workers_and_a_run_resumes(tmp_path):
                        workers=0, resume=True, progress=False)
 
 
+def test_results_do_not_depend_on_stepping_envs_together(tmp_path):
+    config = TaskEvalConfig(agent="random", starts=3, tasks=TWO, ep_len=20, seed=4)
+    evaluate_tasks(config, tmp_path / "a", workers=0, progress=False)
+    batched = evaluate_tasks(config, tmp_path / "b", workers=0, batch=4, progress=False)
+    assert (tmp_path / "a" / "episodes.jsonl").read_text() == (tmp_path / "b" / "episodes.jsonl").read_text()
+    assert batched["timing"]["batch"] == 4
+    expert = evaluate_tasks(TaskEvalConfig(starts=2, tasks=TWO), None, workers=0, batch=3, progress=False)
+    assert expert["mean_rate"] == 1.0  # each expert acts in its own slot's env
+
+
 def test_bad_configurations_are_refused():
     with pytest.raises(ValueError, match="unknown task"):
         TaskEvalConfig(tasks=("fly",))

@@ -6,6 +6,12 @@ subtask (forget memory), ``act(obs)`` returns a 7-D action for an observation di
 every chain with a seed that depends only on (run seed, chain index), so that a stochastic
 agent gives the same results whatever the number of workers.
 
+A worker can step several envs together (``--batch``): it then drives a :class:`BatchAgent`,
+whose slot ``i`` acts in env ``i`` and keeps its own memory, with one ``act_batch`` call per
+step for all of them (one forward pass of a model instead of one per env). An agent object
+that offers ``batched(envs) -> BatchAgent`` is used that way; every other spec gets one agent
+per slot, called in turn (:class:`SlotAgents`).
+
 Agent specs (strings, resolved inside each worker by :class:`AgentSource`):
 ``"expert"`` (the scripted expert, :class:`nvs_envs.experts.ExpertAgent`), ``"random"``,
 ``"package.module:factory"`` (``factory(env, seed) -> Agent``), a checkpoint path, or
@@ -24,7 +30,7 @@ import importlib
 import importlib.metadata
 import importlib.util
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -60,6 +66,53 @@ class Agent(Protocol):
     def reset(self) -> None: ...
 
     def act(self, obs: Mapping[str, Any]) -> np.ndarray: ...
+
+
+@runtime_checkable
+class BatchAgent(Protocol):
+    """Acts for several envs at once; slot ``i`` is env ``i`` of the worker and has its own memory."""
+
+    def seed(self, slot: int, seed: int) -> None:
+        """Start a new chain (or episode) in ``slot``, seeded by ``seed``."""
+        ...
+
+    def reset(self, slot: int) -> None:
+        """Forget ``slot``'s memory (a new subtask)."""
+        ...
+
+    def act_batch(self, slots: Sequence[int], obs: Sequence[Mapping[str, Any]]) -> Sequence[Any]:
+        """One action per listed slot, for that slot's observation; an exception in an action's
+        place fails only that slot's chain."""
+        ...
+
+
+class SlotAgents:
+    """The :class:`BatchAgent` of agents that act alone: one per slot, made per chain, called in turn."""
+
+    def __init__(self, make: Callable[[gym.Env, int], Agent], envs: Sequence[gym.Env]) -> None:
+        self.make, self.envs = make, list(envs)
+        self.agents: list[Agent | None] = [None] * len(self.envs)
+
+    def seed(self, slot: int, seed: int) -> None:
+        self.agents[slot] = self.make(self.envs[slot], seed)
+
+    def reset(self, slot: int) -> None:
+        self._agent(slot).reset()
+
+    def act_batch(self, slots: Sequence[int], obs: Sequence[Mapping[str, Any]]) -> list[Any]:
+        out: list[Any] = []
+        for s, o in zip(slots, obs):
+            try:
+                out.append(self._agent(s).act(o))
+            except Exception as exc:  # noqa: BLE001 - one agent's fault fails its own chain only
+                out.append(exc)
+        return out
+
+    def _agent(self, slot: int) -> Agent:
+        agent = self.agents[slot]
+        if agent is None:
+            raise RuntimeError(f"slot {slot} has no agent: seed it first")
+        return agent
 
 
 class CallableAgent:
@@ -198,7 +251,8 @@ class AgentSource:
     """Makes the agent of each chain inside a worker from a spec (see the module docstring).
 
     Built-in and factory agents are made afresh for every chain with the chain's seed; a
-    checkpoint is loaded once and re-seeded per chain if it has a ``seed`` method.
+    checkpoint is loaded once and re-seeded per chain if it has a ``seed`` method. ``env`` is
+    the env single agents act in; :meth:`batch` serves several.
     """
 
     def __init__(self, spec: str, env: gym.Env) -> None:
@@ -220,14 +274,28 @@ class AgentSource:
 
         return ExpertAgent
 
-    def for_chain(self, seed: int) -> Agent:
-        """The agent to run one chain with, seeded by ``seed``."""
+    def for_chain(self, seed: int, env: gym.Env | None = None) -> Agent:
+        """The agent to run one chain in ``env`` (default: the source's env) with, seeded by ``seed``."""
+        env = self.env if env is None else env
         if self.spec == "random":
-            return RandomAgent(self.env.action_space, seed)
+            return RandomAgent(env.action_space, seed)
         if self.spec == "expert":
-            return self._expert_cls()(self.env.unwrapped, seed=seed)
+            return self._expert_cls()(env.unwrapped, seed=seed)
         if self._factory is not None:
-            return self._factory(self.env, seed)
+            return self._factory(env, seed)
+        if env is not self.env:
+            raise ValueError(f"the agent of {self.spec} was loaded for one env and cannot act in another")
         if callable(getattr(self._loaded, "seed", None)):
             self._loaded.seed(seed)
         return self._loaded
+
+    def batch(self, envs: Sequence[gym.Env]) -> BatchAgent:
+        """The agent of slots ``0..len(envs)-1``: the loaded agent's own ``batched(envs)`` when it has
+        one, else one agent per slot (ValueError for a loaded agent that can only act alone)."""
+        batched = getattr(self._loaded, "batched", None)
+        if callable(batched):
+            return batched(list(envs))
+        if self._loaded is not None and (len(envs) > 1 or envs[0] is not self.env):
+            raise ValueError(f"the agent of {self.spec} cannot act for several envs at once (it has no "
+                             "batched(envs) method); evaluate it with batch 1")
+        return SlotAgents(lambda env, seed: self.for_chain(seed, env), envs)

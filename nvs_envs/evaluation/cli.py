@@ -5,6 +5,7 @@
     nvs-eval --agent expert --out outputs/expert_D --resume        # finish a killed run
     nvs-eval --agent expert --workers 8 --backend ray --address 127.0.0.1:6379 --out outputs/expert_D
     nvs-eval --agent runs/state_D/checkpoint.pt --protocol tasks --starts 20 --obs-mode state   # per task
+    nvs-eval --agent runs/nvspolicy/checkpoint.pt --workers 2 --batch 16   # 16 envs per worker, one forward
     nvs-compare "NVSPolicy=outputs/nvs_D_s*/results.json" "HULC=outputs/hulc_D_s*/results.json"
 """
 
@@ -40,6 +41,9 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"the first N of the {NUM_CHAINS} fixed chains (default: all)")
     p.add_argument("--workers", type=int, default=1,
                    help="worker processes (or Ray actors); 0 runs in this process (default: 1)")
+    p.add_argument("--batch", type=int, default=1, metavar="B",
+                   help="envs each worker steps together, with one agent call per step for all of them: a learned "
+                        "agent's batched forward pass (default: 1; the results do not depend on it)")
     add_backend_arguments(p)
     p.add_argument("--scene", default="D", type=str.upper, choices=list(SCENES), help="scene (default: D)")
     p.add_argument("--out", default=None, help="results folder (default: outputs/eval_<agent>_<scene>)")
@@ -82,7 +86,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                             wrappers=(NVS_WRAPPER,) if args.nvs else ())
         out = Path(args.out) if args.out else _default_out(args.agent, args.scene)
         results = evaluate(config, out, workers=args.workers, resume=args.resume, video=args.video,
-                           progress=not args.no_progress, backend=backend_from(args))
+                           progress=not args.no_progress, backend=backend_from(args), batch=args.batch)
     except (ValueError, FileNotFoundError, FileExistsError, ImportError) as exc:
         print(f"nvs-eval: error: {exc}", file=sys.stderr)
         return 2
@@ -91,7 +95,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     timing = results["timing"]
     if timing["chains_per_minute"]:
         print(f"\n{timing['chains_run']} chains in {timing['wall_s']:.1f} s with {timing['workers']} "
-              f"{timing['backend']} worker(s): "
+              f"{timing['backend']} worker(s) of {timing['batch']} env(s): "
               f"{timing['chains_per_minute']:.1f} chains/min")
     print(f"results: {out / 'results.json'}, {out / 'results.png'}, {out / 'chains.jsonl'}")
     return 0
@@ -105,7 +109,7 @@ def _tasks_main(args: argparse.Namespace, obs_mode: str) -> int:
                                 wrappers=(NVS_WRAPPER,) if args.nvs else ())
         out = Path(args.out) if args.out else Path(f"{_default_out(args.agent, args.scene)}_tasks")
         results = evaluate_tasks(config, out, workers=args.workers, resume=args.resume,
-                                 progress=not args.no_progress, backend=backend_from(args))
+                                 progress=not args.no_progress, backend=backend_from(args), batch=args.batch)
     except (ValueError, FileNotFoundError, FileExistsError, ImportError) as exc:
         print(f"nvs-eval: error: {exc}", file=sys.stderr)
         return 2

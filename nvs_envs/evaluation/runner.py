@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +27,9 @@ from nvs_envs.evaluation.config import (
     NVS_WRAPPER, PHRASINGS, RESULTS_VERSION, EvalConfig, WrapperSpec, chain_seed, check_run_fields, check_workers,
 )
 from nvs_envs.evaluation.results import plot_results, summarize
-from nvs_envs.evaluation.rollout import make_env, run_chain, video_for
+from nvs_envs.evaluation.rollout import (
+    ChainEpisode, check_batch, job_groups, make_env, run_chain, run_lockstep, video_for,
+)
 from nvs_envs.evaluation.sequences import Chain, sample_chains
 from nvs_envs.evaluation.store import (
     MemoryStore, ResultStore, check_stored_config, load_records, repair_tail, result_versions,
@@ -44,24 +46,28 @@ MAX_CHAIN_DEATHS = 2  # a chain that kills its worker this often is recorded as 
 
 
 class ChainWorker:
-    """Runs chains of one config: the env (with a renderer for videos) and the agent are built once."""
+    """Runs groups of chains of one config, ``batch`` envs stepped together: the envs (with a
+    renderer for videos) and the agent are built once."""
 
-    def __init__(self, config: EvalConfig, video_dir: str | None, video_k: int) -> None:
+    def __init__(self, config: EvalConfig, video_dir: str | None, video_k: int, batch: int = 1) -> None:
         self.config, self.video_dir, self.video_k = config, video_dir, video_k
-        self.env = make_env(config, render=video_k > 0)
-        self.source = AgentSource(config.agent, self.env)
+        self.envs = [make_env(config, render=video_k > 0) for _ in range(batch)]
+        self.agent = AgentSource(config.agent, self.envs[0]).batch(self.envs)
 
-    def __call__(self, chain: Chain) -> dict[str, Any]:
-        return run_chain(self.env, self.source, chain, self.config, video_for(chain, self.video_dir, self.video_k))
+    def __call__(self, group: Sequence[Chain]) -> list[dict[str, Any]]:
+        return run_lockstep(self.envs, self.agent, group, lambda env, chain: ChainEpisode(
+            env, chain, self.config, video_for(chain, self.video_dir, self.video_k)))
 
     def close(self) -> None:
-        self.env.close()
+        for env in self.envs:
+            env.close()
 
 
-def _died_record(chain: Chain, exitcode: int | None) -> dict[str, Any]:
+def _died_records(group: Sequence[Chain], exitcode: int | None) -> list[dict[str, Any]]:
     how = "died" if exitcode is None else f"exited with code {exitcode}"
-    return {"chain": chain.index, "state_index": chain.state_index, "tasks": list(chain.tasks), "length": 0,
-            "steps": [0], "reason": f"worker_died: the worker running it {how}, {MAX_CHAIN_DEATHS} times"}
+    return [{"chain": chain.index, "state_index": chain.state_index, "tasks": list(chain.tasks), "length": 0,
+             "steps": [0], "reason": f"worker_died: the worker running it {how}, {MAX_CHAIN_DEATHS} times"}
+            for chain in group]
 
 
 def _postfix(records: Iterable[Mapping[str, Any]]) -> str:
@@ -71,14 +77,18 @@ def _postfix(records: Iterable[Mapping[str, Any]]) -> str:
 
 # ----------------------------------------------------------------- the evaluation
 def evaluate(config: EvalConfig, out: str | Path | None = None, *, workers: int = 1, resume: bool = False,
-             video: int = 0, progress: bool = True, backend: Backend = Backend()) -> dict[str, Any]:
+             video: int = 0, progress: bool = True, backend: Backend = Backend(), batch: int = 1) -> dict[str, Any]:
     """Run (or finish) the evaluation of ``config``; the results dict (also ``<out>/results.json``).
 
     ``workers=0`` runs in this process (no protection against a crash); ``workers>=1`` spawns
-    that many processes, or Ray actors with ``backend=Backend("ray", address)``. ``video=K``
-    records ``<out>/videos/chain_XXXX.mp4`` for chains 0..K-1.
+    that many processes, or Ray actors with ``backend=Backend("ray", address)``. ``batch=B``
+    steps B envs together in each worker, with one agent call per step for all of them (a
+    learned agent's batched forward pass); a worker then takes a few rounds of B chains as one
+    job, and a job whose worker dies is rerun whole. ``video=K`` records
+    ``<out>/videos/chain_XXXX.mp4`` for chains 0..K-1.
     """
     check_workers(workers, backend)
+    check_batch(batch)
     if int(video) < 0:
         raise ValueError(f"video must be >= 0 chains, got {video}")
     if video and out is None:
@@ -101,18 +111,22 @@ def evaluate(config: EvalConfig, out: str | Path | None = None, *, workers: int 
 
     start = time.perf_counter()
     try:
-        spec = WorkerSpec(ChainWorker, (config, video_dir, int(video)))
+        spec = WorkerSpec(ChainWorker, (config, video_dir, int(video), int(batch)))
         with make_pool(spec, int(workers), backend, in_process=workers == 0, max_deaths=MAX_CHAIN_DEATHS,
-                       on_lost=_died_record) as pool:
-            for record in pool.map_ordered(todo):
-                on_record(record)
+                       on_lost=_died_records,
+                       label=lambda group: "chain" + ("s " if len(group) > 1 else " ")
+                       + ", ".join(str(c.index) for c in group)) as pool:
+            for group in pool.map_ordered(job_groups(todo, batch, workers)):
+                for record in group:
+                    on_record(record)
     finally:
         bar.close()
         store.close()
     wall = time.perf_counter() - start
     results = {"config": config_json, "versions": result_versions(config.agent),
                **summarize(store.records.values()),
-               "timing": {"backend": backend.name, "workers": int(workers), "chains_run": len(todo),
+               "timing": {"backend": backend.name, "workers": int(workers), "batch": int(batch),
+                          "chains_run": len(todo),
                           "wall_s": round(wall, 3),
                           "chains_per_minute": round(60 * len(todo) / wall, 2) if todo and wall > 0 else None}}
     if out is not None:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,7 +26,7 @@ from nvs_envs import EP_LEN
 from nvs_envs.envs.desk_env import DeskEnv
 from nvs_envs.evaluation.agents import AgentSource, check_agent_spec
 from nvs_envs.evaluation.config import WrapperSpec, check_run_fields, check_workers
-from nvs_envs.evaluation.rollout import check_action, fault_reason
+from nvs_envs.evaluation.rollout import check_action, check_batch, fault_reason, job_groups, run_lockstep
 from nvs_envs.evaluation.store import MemoryStore, ResultStore, result_versions
 from nvs_envs.pool import Backend, WorkerSpec, make_pool
 from nvs_envs.provenance import package_version
@@ -78,52 +78,56 @@ def make_task_env(config: TaskEvalConfig) -> gym.Env:
     return env
 
 
-def run_episode(env: gym.Env, source: AgentSource, task: str, k: int, config: TaskEvalConfig) -> dict[str, Any]:
-    """One start of one task: ``{"task", "start", "success", "steps", "reason"}`` (agent faults fail it)."""
-    seed = start_seed(config.seed, task, k)
-    record: dict[str, Any] = {"task": task, "start": k, "success": False, "steps": 0, "reason": None}
-    obs, _ = env.reset(seed=seed, options={"task": task})
-    try:
-        agent = source.for_chain(seed)
-        agent.reset()
-    except Exception as exc:  # noqa: BLE001 - a broken agent fails its episode, not the run
-        record["reason"] = fault_reason("agent_error", exc)
-        return record
-    for step in range(1, config.ep_len + 1):
-        try:
-            action = agent.act(obs)
-        except Exception as exc:  # noqa: BLE001
-            record.update(reason=fault_reason("agent_error", exc), steps=step - 1)
-            return record
-        action, reason = check_action(action, env.action_space.shape)
+class TaskEpisode:
+    """One start of one task: the record ``{"task", "start", "success", "steps", "reason"}``."""
+
+    def __init__(self, env: gym.Env, task: str, k: int, config: TaskEvalConfig) -> None:
+        self.env, self.ep_len = env, config.ep_len
+        self.seed = start_seed(config.seed, task, k)
+        self.record: dict[str, Any] = {"task": task, "start": k, "success": False, "steps": 0, "reason": None}
+        self.obs, _ = env.reset(seed=self.seed, options={"task": task})
+        self.new_subtask, self.done = True, False
+
+    def fail(self, reason: str) -> None:
+        self.record["reason"], self.done = reason, True
+
+    def step(self, action: Any) -> None:
+        self.new_subtask = False
+        action, reason = check_action(action, self.env.action_space.shape)
         if reason is not None:
-            record.update(reason=reason, steps=step - 1)
-            return record
+            return self.fail(reason)
         try:
-            obs, _, _, _, info = env.step(action)
+            self.obs, _, _, _, info = self.env.step(action)
         except Exception as exc:  # noqa: BLE001
-            record.update(reason=fault_reason("env_error", exc), steps=step - 1)
-            return record
+            return self.fail(fault_reason("env_error", exc))
+        self.record["steps"] += 1
         if info["is_success"]:
-            record.update(success=True, steps=step)
-            return record
-    record.update(reason="timeout", steps=config.ep_len)
-    return record
+            self.record["success"], self.done = True, True
+        elif self.record["steps"] >= self.ep_len:
+            self.fail("timeout")
+
+
+def run_episode(env: gym.Env, source: AgentSource, task: str, k: int, config: TaskEvalConfig) -> dict[str, Any]:
+    """One start of one task (see :class:`TaskEpisode`); agent faults fail it."""
+    return run_lockstep([env], source.batch([env]), [(task, k)],
+                        lambda e, job: TaskEpisode(e, job[0], job[1], config))[0]
 
 
 class TaskWorker:
-    """Runs episodes ``(task, start)`` of one config: the env and the agent are built once."""
+    """Runs groups of episodes ``(task, start)`` of one config, ``batch`` envs stepped together:
+    the envs and the agent are built once."""
 
-    def __init__(self, config: TaskEvalConfig) -> None:
+    def __init__(self, config: TaskEvalConfig, batch: int = 1) -> None:
         self.config = config
-        self.env = make_task_env(config)
-        self.source = AgentSource(config.agent, self.env)
+        self.envs = [make_task_env(config) for _ in range(batch)]
+        self.agent = AgentSource(config.agent, self.envs[0]).batch(self.envs)
 
-    def __call__(self, job: tuple[str, int]) -> dict[str, Any]:
-        return run_episode(self.env, self.source, job[0], job[1], self.config)
+    def __call__(self, group: Sequence[tuple[str, int]]) -> list[dict[str, Any]]:
+        return run_lockstep(self.envs, self.agent, group, lambda e, job: TaskEpisode(e, job[0], job[1], self.config))
 
     def close(self) -> None:
-        self.env.close()
+        for env in self.envs:
+            env.close()
 
 
 def episode_key(record: Mapping[str, Any]) -> tuple[str, int]:
@@ -175,27 +179,31 @@ def plot_tasks(summary: Mapping[str, Any], path: str | Path, title: str = "") ->
 
 
 def evaluate_tasks(config: TaskEvalConfig, out: str | Path | None = None, *, workers: int = 1, resume: bool = False,
-                   progress: bool = True, backend: Backend = Backend()) -> dict[str, Any]:
+                   progress: bool = True, backend: Backend = Backend(), batch: int = 1) -> dict[str, Any]:
     """Run (or finish) the per-task evaluation of ``config``; the results dict (also ``<out>/tasks.json``).
 
     ``workers=0`` runs in this process, ``workers>=1`` on that many processes or, with
-    ``backend``, Ray actors (the records and ``episodes.jsonl`` depend on neither)."""
+    ``backend``, Ray actors; ``batch`` envs per worker step together, with one agent call per
+    step for all of them (the records and ``episodes.jsonl`` depend on none of these)."""
     check_workers(workers, backend)
+    check_batch(batch)
     check_agent_spec(config.agent)
     config_json = config.to_json()
-    pool = make_pool(WorkerSpec(TaskWorker, (config,)), int(workers), backend, in_process=workers == 0,
-                     label=lambda job: f"start {job[1]} of {job[0]}")
     store = (ResultStore(out, config_json, resume, name="episodes.jsonl", key=episode_key) if out is not None
              else MemoryStore(episode_key))
     records = store.records
     jobs = [(t, k) for t in config.tasks for k in range(config.starts) if (t, k) not in records]
+    pool = make_pool(WorkerSpec(TaskWorker, (config, int(batch))), int(workers), backend, in_process=workers == 0,
+                     label=lambda group: ("starts " if len(group) > 1 else "start ")
+                     + ", ".join(f"{k} of {t}" for t, k in group))
     bar = tqdm(total=len(config.tasks) * config.starts, initial=len(records), unit="ep", disable=not progress,
                desc=f"tasks ({config.agent}, {config.scene})", dynamic_ncols=True)
     start = time.perf_counter()
     try:
-        for rec in pool.map_ordered(jobs):
-            store.add(rec)
-            bar.update(1)
+        for group in pool.map_ordered(job_groups(jobs, batch, workers)):
+            for rec in group:
+                store.add(rec)
+                bar.update(1)
             bar.set_postfix_str(f"mean {100 * np.mean([r['success'] for r in records.values()]):.0f}%")
     finally:
         pool.close()
@@ -204,8 +212,8 @@ def evaluate_tasks(config: TaskEvalConfig, out: str | Path | None = None, *, wor
     wall = time.perf_counter() - start
     results = {"config": config_json, "versions": result_versions(config.agent),
                **summarize_tasks(records, config.tasks),
-               "timing": {"backend": backend.name, "workers": int(workers), "episodes_run": len(jobs),
-                          "wall_s": round(wall, 3)}}
+               "timing": {"backend": backend.name, "workers": int(workers), "batch": int(batch),
+                          "episodes_run": len(jobs), "wall_s": round(wall, 3)}}
     if out is not None:
         out = Path(out)
         (out / "tasks.json").write_text(json.dumps(results, indent=2) + "\n")
