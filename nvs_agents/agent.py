@@ -12,13 +12,16 @@ The w/o PD variant encodes the synthesized view: ``obs["rgb_novel"]`` when the e
 with :class:`nvs_envs.nvs.NovelViewObservation`, otherwise the agent synthesizes it itself
 with such a wrapper over ``env`` (keyframes, the angle and backend settings of training, or
 the backend given to ``load_agent``: ``warp`` or ``fused``).
+
+``agent.batched(envs)`` is the same model acting for several envs with one forward pass per
+step (``nvs-eval --batch``); its actions match the one-env agent's up to float rounding.
 """
 
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -32,12 +35,31 @@ from nvs_agents.training.trainer import resolve_device
 from nvs_envs.images import resize_images
 
 
-class PolicyAgent:
-    """A model, its stats and a language encoder behind ``reset()`` / ``act(obs)``."""
+@dataclass
+class _Slot:
+    """What the agent remembers of one env: its frames' features, the model's episode state, the
+    instruction and its embedding, and w/o PD's own synthesis of that env's novel view."""
 
-    def __init__(self, model: PolicyModel, stats: Stats, language: Any, env: Any = None,
-                 device: str | None = None, seed: int = 0, variant: str = "",
-                 novel_backend: str | None = None) -> None:
+    env: Any
+    history: deque[torch.Tensor]
+    memory: dict[str, Any] = field(default_factory=dict)
+    instruction: str | None = None
+    lang: torch.Tensor | None = None
+    nvs: Any = None
+
+    def clear(self) -> None:
+        self.history.clear()
+        self.memory.clear()
+
+
+class BatchPolicyAgent:
+    """A model, its stats and a language encoder acting for several envs at once (the evaluation's
+    ``BatchAgent``): slot ``i`` is env ``i``, each step's frames of all slots go through
+    :meth:`~nvs_agents.models.PolicyModel.step_features` together, and the slots whose histories
+    are equally long through one :meth:`~nvs_agents.models.PolicyModel.act_batch`."""
+
+    def __init__(self, model: PolicyModel, stats: Stats, language: Any, envs: Sequence[Any] = (None,),
+                 device: str | None = None, variant: str = "", novel_backend: str | None = None) -> None:
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()
         self.stats = stats
@@ -45,63 +67,136 @@ class PolicyAgent:
         self.variant = variant or model.name
         self.keys = model.inference_keys()
         self.sizes = model.image_sizes()
-        self._env = env
-        self._nvs = None
         self.novel_backend = novel_backend or getattr(model.config, "novel_backend", None)  # w/o PD's synthesis
-        self.seed(seed)
-        self._history: deque[torch.Tensor] = deque(maxlen=model.context)
-        self._memory: dict[str, Any] = {}
-        self._instruction: str | None = None
-        self._lang: torch.Tensor | None = None
+        self.slots = [_Slot(env, deque(maxlen=model.context)) for env in envs]
 
-    def seed(self, seed: int) -> None:
-        """Re-seed the agent's own random stream (the runner calls this per chain); only w/o PD draws."""
-        if "rgb_novel" in self.keys and self._env is not None:
+    def seed(self, slot: int, seed: int) -> None:
+        """Re-seed ``slot``'s own random stream (the runner calls this per chain); only w/o PD draws."""
+        s = self.slots[slot]
+        if "rgb_novel" in self.keys and s.env is not None:
             from nvs_envs.nvs import NovelViewObservation
 
-            self._nvs = NovelViewObservation(self._env, backend=self.novel_backend,
-                                             angle=self.model.config.novel_angle, seed=seed)
+            s.nvs = NovelViewObservation(s.env, backend=self.novel_backend, angle=self.model.config.novel_angle,
+                                         seed=seed)
 
-    def reset(self) -> None:
-        """Forget the buffer, the model's episode state and the instruction."""
-        self._history.clear()
-        self._memory.clear()
-        self._instruction = None
-        if self._nvs is not None and self._nvs.keyframes is not None:
-            self._nvs.keyframes.reset()
+    def reset(self, slot: int) -> None:
+        """Forget ``slot``'s buffer, the model's episode state and the instruction."""
+        s = self.slots[slot]
+        s.clear()
+        s.instruction = None
+        if s.nvs is not None and s.nvs.keyframes is not None:
+            s.nvs.keyframes.reset()
 
-    def _frame(self, obs: dict[str, Any]) -> dict[str, torch.Tensor]:
+    def _frame(self, s: _Slot, obs: Mapping[str, Any]) -> dict[str, np.ndarray]:
         if "rgb_novel" in self.keys and "rgb_novel" not in obs:
-            if self._nvs is None:
+            if s.nvs is None:
                 raise ValueError(f"{self.variant} needs obs['rgb_novel']: wrap the env with "
                                  "nvs_envs.nvs.NovelViewObservation or pass env to load_agent")
-            obs = self._nvs.observation(obs)
+            obs = s.nvs.observation(dict(obs))
         missing = [k for k in self.keys if k not in obs]
         if missing:
             raise ValueError(f"observation lacks {missing} (has {sorted(obs)})"
                              + ("; use obs_mode 'rgb' or 'rgbd'" if set(missing) & set(self.sizes) else ""))
 
-        def tensor(key: str) -> torch.Tensor:  # images resized as in training, state vectors as float32
+        def array(key: str) -> np.ndarray:  # images resized as in training, state vectors as float32
             value = np.asarray(obs[key])
-            value = resize_images(value, self.sizes[key]) if key in self.sizes else value.astype(np.float32)
-            return torch.from_numpy(np.ascontiguousarray(value))[None].to(self.device)
+            return resize_images(value, self.sizes[key]) if key in self.sizes else value.astype(np.float32)
 
-        return {k: tensor(k) for k in self.keys}
+        return {k: array(k) for k in self.keys}
 
-    def act(self, obs: dict[str, Any]) -> np.ndarray:
-        """The (7,) float32 relative action in [-1, 1] for one observation."""
+    def _instruct(self, s: _Slot, obs: Mapping[str, Any]) -> None:
+        """A new instruction starts a new buffer (training windows never cross annotations)."""
         if "instruction" not in obs:
             raise ValueError(f"observation lacks 'instruction' (has {sorted(obs)})")
         text = str(obs["instruction"])
-        if text != self._instruction:
-            self._history.clear()
-            self._memory.clear()
-            self._instruction = text
-            self._lang = torch.from_numpy(np.asarray(self.language(text), np.float32))[None].to(self.device)
+        if text != s.instruction:
+            s.clear()
+            s.instruction = text
+            s.lang = torch.from_numpy(np.asarray(self.language(text), np.float32)).to(self.device)
+
+    def act_batch(self, slots: Sequence[int], obs: Sequence[Mapping[str, Any]]) -> list[np.ndarray | Exception]:
+        """One (7,) float32 relative action in [-1, 1] per slot's observation, or the exception that
+        slot's observation raised (the runner fails that slot's chain alone)."""
+        results: list[Any] = [None] * len(slots)
+        ready: list[tuple[int, _Slot, dict[str, np.ndarray]]] = []
+        for row, (i, o) in enumerate(zip(slots, obs)):
+            s = self.slots[i]
+            try:
+                self._instruct(s, o)
+                ready.append((row, s, self._frame(s, o)))
+            except Exception as exc:  # noqa: BLE001 - a bad observation fails its own slot
+                results[row] = exc
+        if ready:
+            actions = self._forward([s for _, s, _ in ready], [f for _, _, f in ready])
+            for (row, _, _), action in zip(ready, actions):
+                results[row] = action
+        return results
+
+    def _forward(self, chosen: list[_Slot], frames: list[dict[str, np.ndarray]]) -> np.ndarray:
+        """The actions of the slots ``chosen`` for their ``frames``: one feature pass for all, one
+        policy pass per history length."""
+        out = np.empty((len(chosen), 7), np.float32)
         with torch.no_grad():
-            self._history.append(self.model.step_features(self._frame(obs))[0])
-            action = self.model.act(torch.stack(list(self._history))[None], self._lang, self._memory)
-        return np.clip(action.cpu().numpy().astype(np.float32), -1.0, 1.0)
+            batch = {k: torch.from_numpy(np.stack([f[k] for f in frames])).to(self.device) for k in self.keys}
+            for s, feature in zip(chosen, self.model.step_features(batch)):
+                s.history.append(feature)
+            by_length: dict[int, list[int]] = {}
+            for row, s in enumerate(chosen):
+                by_length.setdefault(len(s.history), []).append(row)
+            for rows in by_length.values():
+                history = torch.stack([torch.stack(list(chosen[r].history)) for r in rows])
+                lang = torch.stack([chosen[r].lang for r in rows])  # type: ignore[misc]
+                actions = self.model.act_batch(history, lang, [chosen[r].memory for r in rows])
+                out[rows] = actions.cpu().numpy().astype(np.float32)
+        return np.clip(out, -1.0, 1.0)
+
+
+class PolicyAgent:
+    """One env's agent (``reset()`` / ``act(obs)``): a :class:`BatchPolicyAgent` of one slot, which
+    :meth:`batched` widens to several envs sharing the model."""
+
+    def __init__(self, model: PolicyModel, stats: Stats, language: Any, env: Any = None,
+                 device: str | None = None, seed: int = 0, variant: str = "",
+                 novel_backend: str | None = None) -> None:
+        self._batch = BatchPolicyAgent(model, stats, language, [env], device, variant, novel_backend)
+        self.model, self.stats, self.language = self._batch.model, stats, language
+        self.variant, self.novel_backend = self._batch.variant, self._batch.novel_backend
+        self.seed(seed)
+
+    @property
+    def history(self) -> tuple[torch.Tensor, ...]:
+        """The features of the frames the next action reads (at most the model's context)."""
+        return tuple(self._batch.slots[0].history)
+
+    @property
+    def memory(self) -> dict[str, Any]:
+        """The model's episode state (e.g. HULC's plan and its step count)."""
+        return self._batch.slots[0].memory
+
+    @property
+    def novel_view(self) -> Any:
+        """The agent's own novel-view wrapper over its env (w/o PD without ``obs['rgb_novel']``), or None."""
+        return self._batch.slots[0].nvs
+
+    def seed(self, seed: int) -> None:
+        """Re-seed the agent's own random stream (the runner calls this per chain); only w/o PD draws."""
+        self._batch.seed(0, seed)
+
+    def reset(self) -> None:
+        """Forget the buffer, the model's episode state and the instruction."""
+        self._batch.reset(0)
+
+    def act(self, obs: Mapping[str, Any]) -> np.ndarray:
+        """The (7,) float32 relative action in [-1, 1] for one observation."""
+        action = self._batch.act_batch([0], [obs])[0]
+        if isinstance(action, Exception):
+            raise action
+        return action
+
+    def batched(self, envs: Sequence[Any]) -> BatchPolicyAgent:
+        """An agent of the same model for ``envs``, one slot each, acting with one forward pass per step."""
+        b = self._batch
+        return BatchPolicyAgent(b.model, b.stats, b.language, envs, str(b.device), b.variant, b.novel_backend)
 
 
 def load_agent(path: str | Path, env: Any = None, *, language: Any = None, device: str | None = None,

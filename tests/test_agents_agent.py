@@ -48,7 +48,7 @@ def test_trained_checkpoint_acts_in_the_env(tmp_path, env):
                  model_overrides={"ffn": 256})
     agent = load_agent(ckpt, env, language=FakeLanguage())
     first = _run(agent, env, 20)
-    assert len(agent._history) == 15, "the rolling buffer keeps T = 15 frames"
+    assert len(agent.history) == 15, "the rolling buffer keeps T = 15 frames"
     again = _run(agent, env, 20)
     np.testing.assert_array_equal(first, again)  # reset() clears the buffer: same episode, same actions
     with pytest.raises(CheckpointError):
@@ -61,9 +61,9 @@ def test_instruction_change_restarts_the_buffer(env):
     obs, _ = env.reset(seed=1)
     for _ in range(3):
         agent.act(obs)
-    assert len(agent._history) == 3
+    assert len(agent.history) == 3
     agent.act({**obs, "instruction": "open the drawer"})
-    assert len(agent._history) == 1
+    assert len(agent.history) == 1
     with pytest.raises(ValueError, match="instruction"):
         agent.act({k: v for k, v in obs.items() if k != "instruction"})
 
@@ -94,7 +94,7 @@ def test_no_pd_synthesizes_with_the_backend_of_its_config_or_the_one_given(env):
     warp_agent = PolicyAgent(model, STATS, FakeLanguage(), env, seed=2, novel_backend="warp")
     assert fused_agent.novel_backend == "fused" and warp_agent.novel_backend == "warp"
     obs, _ = env.reset(seed=2)
-    fused_view, warp_view = (a._nvs.observation(obs)["rgb_novel"] for a in (fused_agent, warp_agent))
+    fused_view, warp_view = (a.novel_view.observation(obs)["rgb_novel"] for a in (fused_agent, warp_agent))
     assert not np.array_equal(fused_view, warp_view)  # the same viewpoint stream, another synthesis
     with pytest.raises(ValueError, match="novel_backend"):
         make_model("nvspolicy_no_pd", novel_backend="")
@@ -105,8 +105,60 @@ def test_hulc_replans_and_the_student_acts(env):
     model = make_model("hulc", replan_every=5, window=8)
     agent = PolicyAgent(model, STATS, FakeLanguage(), env)
     _run(agent, env, 7)
-    assert agent._memory["steps"] == 7 and agent._memory["plan"].shape == (1, 32, 32)
+    assert agent.memory["steps"] == 7 and agent.memory["plan"].shape == (1, 32, 32)
     student = PolicyAgent(make_model("nvspolicy"), STATS, FakeLanguage(), env)
     obs, _ = env.reset(seed=0)
     actions = [student.act(obs) for _ in range(3)]  # its speed is measured by benchmarks/agents_latency.py
     assert all(a.shape == (7,) and np.isfinite(a).all() for a in actions)
+
+
+def _streams(env, n_streams=3, steps=18):
+    """Observation streams of the env under fixed actions; stream 1 changes its instruction at step 8."""
+    streams = []
+    for i in range(n_streams):
+        obs, _ = env.reset(seed=10 + i)
+        stream = []
+        for t in range(steps):
+            stream.append(dict(obs, instruction="open the drawer") if i == 1 and t >= 8 else obs)
+            obs, *_ = env.step(np.array([0.3, -0.2, 0.1, 0.0, 0.0, 0.2, 1.0 if t % 6 < 3 else -1.0]))
+        streams.append(stream)
+    return streams
+
+
+@pytest.mark.parametrize("variant,overrides", [("nvspolicy", {"ffn": 256}), ("gcbc", {}),
+                                               ("hulc", {"replan_every": 5, "window": 8}), ("state", {})])
+def test_batched_agent_matches_one_agent_per_env(env, variant, overrides):
+    torch.manual_seed(0)
+    model = make_model(variant, **overrides)
+    streams = _streams(env)
+    alone = []
+    for i, stream in enumerate(streams):
+        agent = PolicyAgent(model, STATS, FakeLanguage(), env, seed=i)
+        agent.reset()
+        alone.append(np.stack([agent.act(o) for o in stream]))
+    batched = PolicyAgent(model, STATS, FakeLanguage(), env).batched([env] * 3)
+    got = [[] for _ in streams]
+    late = 5  # slot 2 starts late, so the slots' histories differ in length and in what acts beside them
+    for slot in range(3):
+        batched.seed(slot, slot)
+        batched.reset(slot)
+    for t in range(len(streams[0]) + late):
+        slots = [s for s in range(3) if (t - late if s == 2 else t) in range(len(streams[s]))]
+        actions = batched.act_batch(slots, [streams[s][t - late if s == 2 else t] for s in slots])
+        for s, a in zip(slots, actions):
+            assert isinstance(a, np.ndarray) and a.shape == (7,) and a.dtype == np.float32
+            got[s].append(a)
+    for s in range(3):
+        np.testing.assert_allclose(np.stack(got[s]), alone[s], atol=1e-5, err_msg=f"{variant} slot {s}")
+
+
+def test_a_bad_observation_fails_only_its_own_slot(env):
+    model = make_model("gcbc")
+    obs, _ = env.reset(seed=0)
+    batched = PolicyAgent(model, STATS, FakeLanguage(), env).batched([env, env])
+    for slot in range(2):
+        batched.reset(slot)
+    bad = {k: v for k, v in obs.items() if k != "rgb_gripper"}
+    good, failed = batched.act_batch([0, 1], [obs, bad])
+    assert isinstance(failed, ValueError) and "rgb_gripper" in str(failed)
+    np.testing.assert_allclose(good, PolicyAgent(model, STATS, FakeLanguage(), env).act(obs), atol=1e-5)

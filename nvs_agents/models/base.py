@@ -8,7 +8,8 @@ int64 labels, ``keyframe`` (B, L) bool (rgb_novel is a real synthesis), ``mask``
 
 Acting sees one frame at a time: :meth:`step_features` turns it into a feature vector once,
 the agent keeps the last :attr:`context` of them, and :meth:`act` maps that history and the
-instruction embedding to a 7-D relative action. ``memory`` is per-episode model state that
+instruction embedding to a 7-D relative action (:meth:`act_batch`: the same for several envs
+at once). ``memory`` is per-episode model state that
 the agent clears on reset (e.g. HULC's plan).
 """
 
@@ -56,12 +57,20 @@ class PolicyModel(nn.Module):
         raise NotImplementedError
 
     def step_features(self, frame: dict[str, torch.Tensor]) -> torch.Tensor:
-        """One frame's images (each (1, H, W, 3) uint8) -> (1, F) features kept in the history."""
+        """The frames of B envs (images (B, H, W, 3) uint8, vectors (B, D)) -> (B, F) features kept in
+        their histories."""
         raise NotImplementedError
 
     def act(self, history: torch.Tensor, lang: torch.Tensor, memory: dict[str, Any]) -> torch.Tensor:
         """History (1, k, F), instruction (1, 384) -> action (7,) in [-1, 1]."""
         raise NotImplementedError
+
+    def act_batch(self, history: torch.Tensor, lang: torch.Tensor, memories: list[dict[str, Any]]) -> torch.Tensor:
+        """Histories (B, k, F) of B envs, their instructions (B, 384) and memories -> actions (B, 7).
+
+        This default calls :meth:`act` row by row; models without per-episode state override it
+        with one forward pass."""
+        return torch.stack([self.act(history[i:i + 1], lang[i:i + 1], m) for i, m in enumerate(memories)])
 
 
 def transformer_stack(d_model: int, heads: int, layers: int, ffn: int, dropout: float) -> nn.TransformerEncoder:

@@ -90,5 +90,8 @@ class GCBC(PolicyModel):
         return self.perception(frame)
 
     def act(self, history: torch.Tensor, lang: torch.Tensor, memory: dict[str, Any]) -> torch.Tensor:
+        return self.act_batch(history, lang, [memory])[0]
+
+    def act_batch(self, history: torch.Tensor, lang: torch.Tensor, memories: list[dict[str, Any]]) -> torch.Tensor:
         params = self._params(history[:, -1:], lang)
-        return self.head.mode({k: v[0, -1] for k, v in params.items()})
+        return self.head.mode({k: v[:, -1] for k, v in params.items()})

@@ -231,8 +231,11 @@ class NVSPolicy(PolicyModel):
         return torch.cat([s_st, r_st, s_wr, r_wr, s_syn], dim=-1)
 
     def act(self, history: torch.Tensor, lang: torch.Tensor, memory: dict[str, Any]) -> torch.Tensor:
+        return self.act_batch(history, lang, [memory])[0]
+
+    def act_batch(self, history: torch.Tensor, lang: torch.Tensor, memories: list[dict[str, Any]]) -> torch.Tensor:
         _, params = self._heads(history[:, -self.config.window:], lang)
-        return self.head.mode({k: v[0, -1] for k, v in params.items()})
+        return self.head.mode({k: v[:, -1] for k, v in params.items()})
 
     def skill_probs(self, history: torch.Tensor, lang: torch.Tensor) -> torch.Tensor:
         """The selector's distribution over the meta-skills at the last step of a history: (3,)."""

@@ -205,24 +205,33 @@ class StatePolicy(PolicyModel):
     def act(self, history: torch.Tensor, lang: torch.Tensor, memory: dict[str, Any]) -> torch.Tensor:
         """The ensembled action for the latest state; ``memory`` keeps the step count, the last
         action and the chunks predicted so far (cleared with each instruction)."""
+        return self.act_batch(history, lang, [memory])[0]
+
+    def act_batch(self, history: torch.Tensor, lang: torch.Tensor, memories: list[dict[str, Any]]) -> torch.Tensor:
+        """:meth:`act` for several envs: one forward pass, each env's chunks ensembled on its own."""
         state = history[:, -1]
-        t = memory.get("t", 0)
-        prev = memory.get("prev", torch.zeros(1, 7, device=state.device))
-        pose = state[0, :6].cpu().numpy()
-        start = memory.setdefault("start_pose", pose)
-        commanded = memory.get("commanded", np.zeros(6, np.float32))
-        lag = torch.from_numpy(command_lag(commanded, pose, start))[None].to(state.device)
-        inputs = self.inputs(state[:, :ROBOT_OBS_DIM], state[:, ROBOT_OBS_DIM:], prev, lag,
-                             torch.full((1,), t, device=state.device))
-        chunk = self.predict_chunk(inputs, lang)[0]  # (chunk, 7): gripper as P(open)
-        chunks = memory.setdefault("chunks", [])
-        chunks.append((t, chunk))
-        del chunks[:-self.config.chunk]
-        preds = [c[t - t0] for t0, c in chunks if t - t0 < len(c)]
-        weights = torch.exp(-self.config.ensemble_decay * torch.arange(len(preds), dtype=torch.float32,
-                                                                        device=state.device).flip(0))
-        mean = (torch.stack(preds) * weights[:, None]).sum(0) / weights.sum()
-        action = torch.cat([mean[:ARM_DIMS].clamp(-1.0, 1.0), torch.where(mean[ARM_DIMS:] > 0.5, 1.0, -1.0)])
-        memory["t"], memory["prev"] = t + 1, action[None]
-        memory["commanded"] = commanded + action[:ARM_DIMS].cpu().numpy()
-        return action
+        dev = state.device
+        poses = state[:, :6].cpu().numpy()
+        lags, prevs, steps = [], [], []
+        for m, pose in zip(memories, poses):
+            start = m.setdefault("start_pose", pose.copy())
+            lags.append(command_lag(m.get("commanded", np.zeros(6, np.float32)), pose, start))
+            prevs.append(m.get("prev", torch.zeros(1, 7, device=dev)))
+            steps.append(m.get("t", 0))
+        inputs = self.inputs(state[:, :ROBOT_OBS_DIM], state[:, ROBOT_OBS_DIM:], torch.cat(prevs),
+                             torch.from_numpy(np.stack(lags)).to(dev), torch.tensor(steps, device=dev))
+        predicted = self.predict_chunk(inputs, lang)  # (B, chunk, 7): gripper as P(open)
+        actions = []
+        for m, t, chunk in zip(memories, steps, predicted):
+            chunks = m.setdefault("chunks", [])
+            chunks.append((t, chunk))
+            del chunks[:-self.config.chunk]
+            preds = [c[t - t0] for t0, c in chunks if t - t0 < len(c)]
+            weights = torch.exp(-self.config.ensemble_decay * torch.arange(len(preds), dtype=torch.float32,
+                                                                            device=dev).flip(0))
+            mean = (torch.stack(preds) * weights[:, None]).sum(0) / weights.sum()
+            action = torch.cat([mean[:ARM_DIMS].clamp(-1.0, 1.0), torch.where(mean[ARM_DIMS:] > 0.5, 1.0, -1.0)])
+            m["t"], m["prev"] = t + 1, action[None]
+            m["commanded"] = m.get("commanded", np.zeros(6, np.float32)) + action[:ARM_DIMS].cpu().numpy()
+            actions.append(action)
+        return torch.stack(actions)
