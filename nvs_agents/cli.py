@@ -5,6 +5,8 @@ Example::
     nvs-train --data data/play_D.h5 --model nvspolicy --preset cpu --seed 0 --out runs/nvspolicy_D
     nvs-train --data data/play_D.h5 --model nvspolicy --preset cpu --seed 0 --out runs/nvspolicy_D --resume
     nvs-eval --agent runs/nvspolicy_D/checkpoint.pt ...
+    torchrun --standalone --nproc-per-node 2 $(which nvs-train) --data data/play_D.h5 --model state \
+        --preset cpu --out runs/state_D_ddp     # data-parallel: 2 processes, the preset's batch split
 
 Writes ``<out>/checkpoint.pt`` (the agent), ``loss.csv`` and ``loss.png``.
 """
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
 import time
 import typing
@@ -126,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
     except (FileExistsError, FileNotFoundError, ValueError, RuntimeError) as exc:
         print(f"nvs-train: {exc}", file=sys.stderr)
         return 2
-    print(f"nvs-train: {args.model} done in {time.perf_counter() - t0:.0f} s -> {ckpt}")
+    if os.environ.get("RANK", "0") == "0":  # under torchrun, once
+        print(f"nvs-train: {args.model} done in {time.perf_counter() - t0:.0f} s -> {ckpt}")
     return 0
 
 

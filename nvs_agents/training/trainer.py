@@ -33,6 +33,7 @@ from tqdm.auto import tqdm
 from nvs_agents.models import VARIANTS, PolicyModel, make_model
 from nvs_agents.training.checkpoint import build_model, load_checkpoint, save_checkpoint
 from nvs_agents.training.data import Stats, Store, WindowDataset, open_store, to_torch
+from nvs_agents.training.distributed import Distributed, from_env
 from nvs_agents.training.pairs import collect_view_pairs, distorted_batch
 from nvs_agents.training.state_data import StateDataset
 
@@ -128,20 +129,27 @@ class _Run:
 
     def __init__(self, model: PolicyModel, variant: str, preset: Preset, seed: int, out: Path, stats: Stats,
                  device: torch.device, metadata: dict[str, Any], train_state: dict[str, Any] | None,
-                 progress: bool) -> None:
+                 progress: bool, dist: Distributed) -> None:
         self.model, self.variant, self.preset, self.seed, self.out = model, variant, preset, seed, out
-        self.stats, self.device, self.metadata, self.progress = stats, device, metadata, progress
-        self.rng = np.random.default_rng(seed)
-        self.gen = torch.Generator(device=device).manual_seed(seed)
+        self.stats, self.device, self.metadata, self.dist = stats, device, metadata, dist
+        self.progress = progress
+        self.rng = np.random.default_rng(seed)  # the data stream: the same in every process
+        self.gen = torch.Generator(device=device).manual_seed(dist.seed(seed))  # the model's noise: its own
+        if not dist.main and not train_state:
+            torch.manual_seed(dist.seed(seed))  # dropout: its own (the weights were made from the shared seed)
         self.state: dict[str, Any] = {"steps": {}, "history": [], "optimizer": None, "seed": seed}
         if train_state:
             if "rng" not in train_state:
                 raise ValueError(f"{out / CHECKPOINT} was slimmed for shipping (no optimizer or random state) and "
                                  "cannot resume; start a new run")
+            ranks = train_state.get("ranks", [train_state["rng"]])
+            if len(ranks) != dist.world:
+                raise ValueError(f"{out / CHECKPOINT} trained in {len(ranks)} process(es); resume it with as many "
+                                 f"(torchrun --nproc-per-node {len(ranks)}), not {dist.world}")
             self.state = train_state
             self.rng.bit_generator.state = train_state["rng"]["numpy"]
-            torch.set_rng_state(train_state["rng"]["torch"])
-            self.gen.set_state(train_state["rng"]["generator"])
+            torch.set_rng_state(ranks[dist.rank]["torch"])
+            self.gen.set_state(ranks[dist.rank]["generator"])
         self.ema: dict[str, torch.Tensor] | None = None
         if preset.ema > 0:  # averaged from the checkpoint's weights on
             self.ema = {k: v.detach().clone() for k, v in model.state_dict().items() if v.is_floating_point()}
@@ -150,8 +158,14 @@ class _Run:
             model.load_state_dict(raw)
 
     def save(self) -> None:
-        self.state["rng"] = {"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state(),
-                             "generator": self.gen.get_state()}
+        """Write the checkpoint and curves (rank 0; every process must call it, for the random states)."""
+        ranks = self.dist.gather({"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state(),
+                                  "generator": self.gen.get_state()})
+        if not self.dist.main:
+            return
+        self.state["rng"] = ranks[0]
+        if self.dist.world > 1:
+            self.state["ranks"] = ranks
         self.state["preset"] = dataclasses.asdict(self.preset)
         weights = None
         if self.ema is not None:
@@ -163,9 +177,10 @@ class _Run:
         self.state.pop("raw_weights", None)
         write_curves(self.state["history"], self.out)
 
-    def stage(self, name: str, steps: int, module: torch.nn.Module, lr: float,
-              step_fn: Callable[[], dict[str, torch.Tensor]]) -> None:
-        """Run stage ``name`` from its saved step count up to ``steps``, training ``module``'s trainable weights."""
+    def stage(self, name: str, steps: int, module: torch.nn.Module, lr: float, draw: Callable[[], tuple[Any, ...]],
+              loss: Callable[..., dict[str, torch.Tensor]]) -> None:
+        """Run stage ``name`` from its saved step count up to ``steps``, training ``module``'s trainable
+        weights on ``loss(*draw())`` (under torchrun: on this process's shard of each drawn batch)."""
         p = self.preset
         start = int(self.state["steps"].get(name, 0))
         if start >= steps:
@@ -178,11 +193,12 @@ class _Run:
         if saved and saved["stage"] == name:
             opt.load_state_dict(saved["state"])
         acc: dict[str, list[float]] = defaultdict(list)
+        step_loss = self.dist.wrap(_Loss(module, loss))
         self.model.train()
         bar = tqdm(range(start, steps), initial=start, total=steps, desc=f"{self.variant} {name}",
                    disable=not self.progress)
         for step in bar:
-            out = step_fn()
+            out = step_loss(*self.dist.shard(draw()))
             opt.zero_grad(set_to_none=True)
             out["loss"].backward()
             for group in groups:
@@ -194,7 +210,7 @@ class _Run:
                 acc[k].append(float(v.detach()))
             done = step + 1
             if done % p.log_every == 0 or done == steps:
-                row = {"stage": name, "step": done, **{k: float(np.mean(v)) for k, v in acc.items()}}
+                row = {"stage": name, "step": done, **self.dist.mean({k: float(np.mean(v)) for k, v in acc.items()})}
                 self.state["history"].append(row)
                 bar.set_postfix(loss=f"{row['loss']:.3f}")
                 acc.clear()
@@ -212,6 +228,17 @@ class _Run:
         for k, v in self.model.state_dict().items():
             if k in self.ema:
                 self.ema[k].mul_(d).add_(v.detach(), alpha=1.0 - d)
+
+
+class _Loss(torch.nn.Module):
+    """A stage's loss as a module's forward, so that DistributedDataParallel can hook its backward."""
+
+    def __init__(self, module: torch.nn.Module, loss: Callable[..., dict[str, torch.Tensor]]) -> None:
+        super().__init__()
+        self.module, self.loss = module, loss
+
+    def forward(self, *inputs: Any) -> dict[str, torch.Tensor]:
+        return self.loss(*inputs)
 
 
 def param_groups(module: torch.nn.Module) -> list[list[torch.nn.Parameter]]:
@@ -290,13 +317,28 @@ def train(data: str | Path | Store, variant: str, preset: str = "smoke", seed: i
     config); ``scenes`` restricts training to episodes of those scenes (a resumed run keeps its own); ``vae_from``
     is the checkpoint of a run with the same VAE config whose trained VAE a fresh run starts
     from instead of its own VAE stage (the NVSPolicy ablations that keep the VAE share one).
+    Started by ``torchrun``, the processes train one model data-parallel, each on its shard of
+    every batch (:mod:`nvs_agents.training.distributed`); rank 0 writes the files.
     """
     if variant not in VARIANTS:
         raise ValueError(f"unknown model {variant!r}; valid: {', '.join(VARIANTS)}")
     p = get_preset(preset, **(preset_overrides or {}))
     out = Path(out)
     ckpt = out / CHECKPOINT
-    dev = resolve_device(device)
+    dist = from_env(resolve_device(device))
+    try:
+        return _train(data, variant, p, seed, out, ckpt, resume, language, dist, preset_overrides, model_overrides,
+                      progress and dist.main, scenes, vae_from)
+    finally:
+        dist.close()
+
+
+def _train(data: str | Path | Store, variant: str, p: Preset, seed: int, out: Path, ckpt: Path, resume: bool,
+           language: Any, dist: Distributed, preset_overrides: dict[str, Any] | None,
+           model_overrides: dict[str, Any] | None, progress: bool, scenes: list[str] | None,
+           vae_from: str | Path | None) -> Path:
+    """:func:`train` in one process of the run ``dist``."""
+    dev = dist.device
     store = open_store(data) if isinstance(data, (str, Path)) else data
     payload = None
     if ckpt.exists():
@@ -342,9 +384,13 @@ def train(data: str | Path | Store, variant: str, preset: str = "smoke", seed: i
     metadata = {"data": str(data) if isinstance(data, (str, Path)) else repr(data), "n_frames": data_set.n_frames,
                 "n_annotations": len(data_set.bounds), "scenes": list(data_set.scenes),
                 "data_versions": getattr(store, "versions", None)}
+    batch = p.state_batch_size if model.uses_state else p.batch_size if model.uses_latents else p.image_batch_size
+    dist.check_batch("the batch size", batch)
+    if model.uses_latents:
+        dist.check_batch("the VAE batch size", p.vae_batch)
+    metadata["processes"] = dist.world
     run = _Run(model, variant, p, seed, out, stats or data_set.stats, dev, metadata,
-               payload["train"] if payload else None,
-               progress)
+               payload["train"] if payload else None, progress, dist)
     if vae_from is not None and payload is None:
         run.state["steps"]["vae"] = vae_state["steps"]
         run.state["history"] = vae_state["history"]
@@ -358,21 +404,19 @@ def train(data: str | Path | Store, variant: str, preset: str = "smoke", seed: i
                                        model.config.vae.image_size, model.config.novel_angle, progress=progress)
             vae.requires_grad_(True)
 
-            def vae_step() -> dict[str, torch.Tensor]:
+            def vae_draw() -> tuple[Any, ...]:
                 x1, x2 = distorted_batch(pairs, run.rng, p.vae_batch)
-                return vae.loss(torch.from_numpy(x1).to(dev), torch.from_numpy(x2).to(dev), run.gen)
+                return torch.from_numpy(x1).to(dev), torch.from_numpy(x2).to(dev), run.gen
 
-            run.stage("vae", p.vae_steps, vae, p.vae_lr, vae_step)
+            run.stage("vae", p.vae_steps, vae, p.vae_lr, vae_draw, vae.loss)
             vae.requires_grad_(False)
             del pairs
         _encode_frames(model, data_set, dev, progress)
 
-    batch = p.state_batch_size if model.uses_state else p.batch_size if model.uses_latents else p.image_batch_size
+    def policy_draw() -> tuple[Any, ...]:
+        return to_torch(data_set.sample(run.rng, batch), dev), run.gen
 
-    def policy_step() -> dict[str, torch.Tensor]:
-        return model.loss(to_torch(data_set.sample(run.rng, batch), dev), run.gen)
-
-    run.stage("policy", p.steps, model, p.lr, policy_step)
+    run.stage("policy", p.steps, model, p.lr, policy_draw, model.loss)
     run.state["done"] = True
     run.save()
     return ckpt
