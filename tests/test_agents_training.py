@@ -53,6 +53,26 @@ def test_windows_labels_keyframes_and_stats(store):
         WindowDataset(store, ("rgb_depth",), {}, 8, FakeLanguage().encode)
 
 
+def test_deferred_images_load_encoded_a_chunk_at_a_time(store):
+    keys, sizes = ("rgb_static", "rgb_novel"), {"rgb_static": 84, "rgb_novel": 84}
+    eager = WindowDataset(store, keys, sizes, 8, FakeLanguage().encode, progress=False)
+    lazy = WindowDataset(store, keys, sizes, 8, FakeLanguage().encode, progress=False, chunk=7, defer_images=True)
+    assert lazy.nbytes() == 0 and not lazy.keyframe.any()
+    chunks = []
+
+    def mean_colour(images):
+        chunks.append(len(images))
+        return images.reshape(len(images), -1, 3).mean(1).astype(np.float32)
+
+    lazy.load_frames("rgb_novel", transform=mean_colour, name="lat_novel")
+    lazy.load_frames("rgb_static")
+    assert max(chunks) <= 7 and sum(chunks) == eager.n_frames  # never more than a chunk of images at once
+    np.testing.assert_array_equal(lazy.keyframe, eager.keyframe)  # keyframes come from the images read
+    np.testing.assert_array_equal(lazy.frames["rgb_static"], eager.frames["rgb_static"])
+    np.testing.assert_allclose(lazy.frames["lat_novel"], mean_colour(eager.frames["rgb_novel"]), rtol=1e-6)
+    assert "rgb_novel" not in lazy.frames
+
+
 class _ArrayStore:
     """Three 20-frame episodes (D, D, A) whose images encode their frame index, partly annotated."""
 

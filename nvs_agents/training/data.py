@@ -7,15 +7,16 @@ windows from memory: a window of ``L`` consecutive frames inside one language an
 shorter annotation is padded with its last frame and masked). Only the frames that some
 annotation covers are loaded (windows never leave an annotation), optionally only those of
 episodes in given scenes (CALVIN's D->D or ABC->D splits); ``index`` maps them back to
-dataset frames. Per frame it also derives SPIL's meta-skill label (from the episode's
-actions) and whether ``rgb_novel`` is a real synthesis (a keyframe: not all zeros).
-Normalisation statistics of actions and robot states are computed once and travel in the
-checkpoint.
+dataset frames. Models on cached VAE posteriors load their images later, encoded a chunk at a
+time (:meth:`WindowDataset.load_frames`), so the images never sit in memory whole. Per frame
+it also derives SPIL's meta-skill label (from the episode's actions) and whether
+``rgb_novel`` is a real synthesis (a keyframe: not all zeros). Normalisation statistics of
+actions and robot states are computed once and travel in the checkpoint.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -86,11 +87,13 @@ class WindowDataset:
         lang_embed: embeds phrasings -> (n, 384), e.g. ``LanguageEncoder.encode``.
         stats: reuse these statistics (a resumed run) instead of computing them.
         scenes: train only on the annotations of episodes in these scenes (default: all).
+        defer_images: load no images now; :meth:`load_frames` reads them later (e.g. encoded).
     """
 
     def __init__(self, store: Store, frame_keys: Sequence[str], sizes: dict[str, int], window: int,
                  lang_embed: Any, stats: Stats | None = None, skills: SkillLabelConfig = SkillLabelConfig(),
-                 chunk: int = 512, progress: bool = True, scenes: Sequence[str] | None = None) -> None:
+                 chunk: int = 512, progress: bool = True, scenes: Sequence[str] | None = None,
+                 defer_images: bool = False) -> None:
         unknown = [k for k in frame_keys if k not in IMAGE_KEYS]
         if unknown:
             raise ValueError(f"unknown image keys {unknown}; valid: {', '.join(IMAGE_KEYS)}")
@@ -122,20 +125,13 @@ class WindowDataset:
         self.actions, self.robot_obs = actions[self.index], robot_obs[self.index]
         self.skill, self.episode_scene = skill[self.index], scene_of[self.index]
         self.stats = stats if stats is not None else Stats.compute(self.actions, self.robot_obs)
-        m = len(self.index)
         self.frames: dict[str, np.ndarray] = {}
-        self.keyframe = np.zeros(m, bool)
-        pieces = [(a + i, min(b, a + i + chunk)) for a, b in runs for i in range(0, b - a, chunk)]
-        for key in frame_keys:
-            size = sizes[key]
-            arr = np.empty((m, size, size, 3), np.uint8)
-            at = 0
-            for a, b in tqdm(pieces, desc=f"load {key}", disable=not progress, leave=False):
-                arr[at:at + b - a] = resize_images(store.read(key, a, b), size)
-                at += b - a
-            self.frames[key] = arr
-            if key == "rgb_novel":
-                self.keyframe = arr.reshape(m, -1).max(1) > 0
+        self.keyframe = np.zeros(len(self.index), bool)
+        self._store, self._sizes, self._progress = store, dict(sizes), progress
+        self._pieces = [(a + i, min(b, a + i + chunk)) for a, b in runs for i in range(0, b - a, chunk)]
+        if not defer_images:
+            for key in frame_keys:
+                self.load_frames(key)
         local = np.searchsorted(self.index, [int(a.start) for a in anns])
         self.bounds = np.stack([local, local + [int(a.stop) - int(a.start) for a in anns]], 1).astype(np.int64)
         phrasings = [_text(a.phrasing) for a in anns]
@@ -148,19 +144,30 @@ class WindowDataset:
     def n_frames(self) -> int:
         return len(self.actions)
 
+    def load_frames(self, key: str, transform: Callable[[np.ndarray], np.ndarray] | None = None,
+                    name: str | None = None) -> None:
+        """Read image ``key`` of every frame from the store, a chunk at a time, resized to the model's
+        size, and keep it as ``name`` (default ``key``); ``transform`` maps each chunk first (e.g.
+        to VAE posteriors), so that only its output is ever held for the whole data set."""
+        size, m, out, at = self._sizes[key], self.n_frames, None, 0
+        keyframe = np.zeros(m, bool)
+        for a, b in tqdm(self._pieces, desc=f"load {key}", disable=not self._progress, leave=False):
+            images = resize_images(self._store.read(key, a, b), size)
+            keyframe[at:at + b - a] = images.reshape(b - a, -1).max(1) > 0
+            values = images if transform is None else np.asarray(transform(images))
+            if out is None:
+                out = np.empty((m, *values.shape[1:]), values.dtype)
+            out[at:at + b - a] = values
+            at += b - a
+        if out is None:
+            raise ValueError("no frames to load")
+        self.frames[name or key] = out
+        if key == "rgb_novel":
+            self.keyframe = keyframe
+
     def nbytes(self) -> int:
         """Memory held by the loaded frame arrays."""
         return int(sum(a.nbytes for a in self.frames.values()))
-
-    def replace_frames(self, key: str, values: np.ndarray) -> None:
-        """Swap one per-frame array (e.g. images for their cached VAE posteriors ``lat_*``)."""
-        if len(values) != self.n_frames:
-            raise ValueError(f"{key} needs {self.n_frames} rows, got {len(values)}")
-        self.frames[key] = values
-
-    def drop_frames(self, key: str) -> None:
-        """Free a per-frame array that the model no longer reads."""
-        self.frames.pop(key, None)
 
     def sample(self, rng: np.random.Generator, batch_size: int) -> dict[str, np.ndarray]:
         """A batch of windows as NumPy arrays (see nvs_agents.models.base for the keys)."""

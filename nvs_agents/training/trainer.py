@@ -2,8 +2,9 @@
 
 A run trains in stages: NVSPolicy with the disentangled encoder first trains the
 cycle-consistent VAE on rendered view pairs (stage ``vae``), then encodes every frame once with
-the frozen encoder and trains the policy and student on those cached posteriors (stage
-``policy``); every other model has the ``policy`` stage only, encoders trained end to end.
+the frozen encoder, reading the images from the dataset a chunk at a time, and trains the
+policy and student on those cached posteriors (stage ``policy``); every other model has the
+``policy`` stage only, encoders trained end to end.
 AdamW throughout. One file, ``<out>/checkpoint.pt``, holds everything (see checkpoint.py) and
 is rewritten every ``ckpt_every`` steps and at the end of each stage, together with
 ``loss.csv`` and ``loss.png``. With a preset's ``ema`` the file holds the exponential moving
@@ -268,18 +269,16 @@ def _take_vae(model: PolicyModel, path: str | Path) -> dict[str, Any]:
     return {"steps": done, "history": rows}
 
 
-def _encode_frames(model: PolicyModel, data: WindowDataset, device: torch.device, progress: bool,
-                   batch: int = 256) -> None:
-    """Replace each image array of ``data`` by the frozen VAE's packed posteriors (``lat_*``)."""
+def _encode_frames(model: PolicyModel, data: WindowDataset, device: torch.device) -> None:
+    """Read each image key of ``data`` from its store as the frozen VAE's packed posteriors (``lat_*``)."""
     model.eval()
-    for key in model.frame_keys():
-        images = data.frames[key]
-        chunks = []
+
+    def encode(images: np.ndarray) -> np.ndarray:
         with torch.no_grad():
-            for i in tqdm(range(0, len(images), batch), desc=f"encode {key}", disable=not progress, leave=False):
-                chunks.append(model.encode_latents(torch.from_numpy(images[i:i + batch]).to(device)).cpu().numpy())
-        data.replace_frames("lat_" + key.removeprefix("rgb_"), np.concatenate(chunks))
-        data.drop_frames(key)
+            return model.encode_latents(torch.from_numpy(images).to(device)).cpu().numpy()
+
+    for key in model.frame_keys():
+        data.load_frames(key, transform=encode, name="lat_" + key.removeprefix("rgb_"))
 
 
 def _collection_config(store: Store) -> dict[str, Any]:
@@ -380,7 +379,7 @@ def _train(data: str | Path | Store, variant: str, p: Preset, seed: int, out: Pa
                                                  raw["t"]))
     else:
         data_set = WindowDataset(store, model.frame_keys(), model.image_sizes(), model.context, language.encode,
-                                 stats, progress=progress, scenes=scenes)
+                                 stats, progress=progress, scenes=scenes, defer_images=model.uses_latents)
     metadata = {"data": str(data) if isinstance(data, (str, Path)) else repr(data), "n_frames": data_set.n_frames,
                 "n_annotations": len(data_set.bounds), "scenes": list(data_set.scenes),
                 "data_versions": getattr(store, "versions", None)}
@@ -411,7 +410,7 @@ def _train(data: str | Path | Store, variant: str, p: Preset, seed: int, out: Pa
             run.stage("vae", p.vae_steps, vae, p.vae_lr, vae_draw, vae.loss)
             vae.requires_grad_(False)
             del pairs
-        _encode_frames(model, data_set, dev, progress)
+        _encode_frames(model, data_set, dev)
 
     def policy_draw() -> tuple[Any, ...]:
         return to_torch(data_set.sample(run.rng, batch), dev), run.gen
