@@ -6,7 +6,9 @@
 ``obs["instruction"]`` through the language cache, resizes the images exactly as training
 did, turns each frame into the model's features once and keeps a rolling buffer of the last
 ``context`` of them (T = 15 for NVSPolicy). A new instruction starts a new buffer, as
-training windows never cross annotations; ``reset()`` clears everything.
+training windows never cross annotations; ``reset()`` clears everything. For a model that
+reads step inputs it also tracks, per env, the action it sent last, their sum since the
+instruction (the command lag) and the steps since it, as the training windows carry them.
 
 The w/o PD variant encodes the synthesized view: ``obs["rgb_novel"]`` when the env is wrapped
 with :class:`nvs_envs.nvs.NovelViewObservation`, otherwise the agent synthesizes it itself
@@ -29,6 +31,7 @@ import numpy as np
 import torch
 
 from nvs_agents.models import MODELS, PolicyModel
+from nvs_agents.models.state import command_lag
 from nvs_agents.training.checkpoint import build_model, load_checkpoint
 from nvs_agents.training.data import Stats
 from nvs_agents.training.trainer import resolve_device
@@ -46,10 +49,22 @@ class _Slot:
     instruction: str | None = None
     lang: torch.Tensor | None = None
     nvs: Any = None
+    # the step inputs' state since the instruction: the last action sent, their sum, the first pose, the steps
+    prev: np.ndarray = field(default_factory=lambda: np.zeros(7, np.float32))
+    commanded: np.ndarray = field(default_factory=lambda: np.zeros(6, np.float32))
+    start_pose: np.ndarray | None = None
+    t: int = 0
 
     def clear(self) -> None:
         self.history.clear()
         self.memory.clear()
+        self.prev, self.commanded, self.start_pose, self.t = np.zeros(7, np.float32), np.zeros(6, np.float32), None, 0
+
+    def sent(self, action: np.ndarray) -> None:
+        """Account for the action sent this step."""
+        self.prev = action.astype(np.float32)
+        self.commanded = self.commanded + self.prev[:6]
+        self.t += 1
 
 
 class BatchPolicyAgent:
@@ -66,6 +81,7 @@ class BatchPolicyAgent:
         self.language = language
         self.variant = variant or model.name
         self.keys = model.inference_keys()
+        self.step_keys = model.step_input_keys()
         self.sizes = model.image_sizes()
         self.novel_backend = novel_backend or getattr(model.config, "novel_backend", None)  # w/o PD's synthesis
         self.slots = [_Slot(env, deque(maxlen=model.context)) for env in envs]
@@ -102,7 +118,18 @@ class BatchPolicyAgent:
             value = np.asarray(obs[key])
             return resize_images(value, self.sizes[key]) if key in self.sizes else value.astype(np.float32)
 
-        return {k: array(k) for k in self.keys}
+        frame = {k: array(k) for k in self.keys}
+        if self.step_keys:
+            if "robot_obs" not in obs:
+                raise ValueError(f"{self.variant} reads the robot's state: the observation lacks 'robot_obs' "
+                                 f"(has {sorted(obs)})")
+            robot_obs = np.asarray(obs["robot_obs"], np.float32)
+            start = robot_obs[:6] if s.start_pose is None else s.start_pose
+            inputs = {"robot_obs": robot_obs, "prev_action": s.prev, "t": np.int64(s.t),
+                      "lag": command_lag(s.commanded, robot_obs[:6], start)}
+            frame.update({k: inputs[k] for k in self.step_keys})
+            s.start_pose = start
+        return frame
 
     def _instruct(self, s: _Slot, obs: Mapping[str, Any]) -> None:
         """A new instruction starts a new buffer (training windows never cross annotations)."""
@@ -137,7 +164,7 @@ class BatchPolicyAgent:
         policy pass per history length."""
         out = np.empty((len(chosen), 7), np.float32)
         with torch.no_grad():
-            batch = {k: torch.from_numpy(np.stack([f[k] for f in frames])).to(self.device) for k in self.keys}
+            batch = {k: torch.from_numpy(np.stack([f[k] for f in frames])).to(self.device) for k in frames[0]}
             for s, feature in zip(chosen, self.model.step_features(batch)):
                 s.history.append(feature)
             by_length: dict[int, list[int]] = {}
@@ -148,7 +175,10 @@ class BatchPolicyAgent:
                 lang = torch.stack([chosen[r].lang for r in rows])  # type: ignore[misc]
                 actions = self.model.act_batch(history, lang, [chosen[r].memory for r in rows])
                 out[rows] = actions.cpu().numpy().astype(np.float32)
-        return np.clip(out, -1.0, 1.0)
+        out = np.clip(out, -1.0, 1.0)
+        for s, action in zip(chosen, out):
+            s.sent(action)
+        return out
 
 
 class PolicyAgent:

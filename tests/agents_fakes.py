@@ -19,7 +19,7 @@ import numpy as np
 Episode = namedtuple("Episode", "index start stop scene seed")
 Annotation = namedtuple("Annotation", "start stop task phrasing episode")
 FRAME_KEYS = ("rgb_static", "rgb_gripper", "rgb_novel", "novel_theta", "robot_obs", "scene_obs", "actions",
-              "rel_actions")
+              "rel_actions", "clean_actions")
 
 
 class FakeLanguage:
@@ -70,6 +70,7 @@ def record_episodes(n_episodes: int = 2, length: int = 30, scene: str = "D", see
                 frames[k].append(obs[k])
             frames["novel_theta"].append(np.float32(info["novel_theta"]))
             frames["rel_actions"].append(a)
+            frames["clean_actions"].append(np.concatenate([0.9 * a[:6], a[6:]]).astype(np.float32))  # DART's label
             obs, _, _, _, info = env.step(a)
             frames["actions"].append(np.concatenate([obs["robot_obs"][:6], a[6:]]).astype(np.float32))
         task = info["task"]
@@ -125,19 +126,21 @@ class H5Store:
         self._f.close()
 
 
-def make_store(path: Path, n_episodes: int = 2, length: int = 30, seed: int = 0):
-    """Record, write and open a tiny dataset: (store, path).
+def make_store(path: Path, n_episodes: int = 2, length: int = 30, seed: int = 0, clean: bool = True):
+    """Record, write and open a tiny dataset: (store, path); ``clean``: with DART's clean actions.
 
     With the real store (nvs_envs.data.store) its DatasetWriter writes the file and
     open_dataset reads it; without it, h5py writes the same layout and H5Store reads it.
     """
     frames, anns, eps = record_episodes(n_episodes, length, seed=seed)
+    if not clean:
+        del frames["clean_actions"]
     try:
         from nvs_envs.data import DatasetWriter, open_dataset
     except ImportError:
         write_h5(path, frames, anns, eps)
         return H5Store(path), path
-    with DatasetWriter(path, config={"novel_angle": "adaptive"}, depth=False, novel=True) as writer:
+    with DatasetWriter(path, config={"novel_angle": "adaptive"}, depth=False, novel=True, clean=clean) as writer:
         for e in eps:
             local = [a._replace(start=a.start - e.start, stop=a.stop - e.start) for a in anns if a.episode == e.index]
             writer.append_episode({k: v[e.start:e.stop] for k, v in frames.items()}, local, e.scene, e.seed)

@@ -162,3 +162,54 @@ def test_a_bad_observation_fails_only_its_own_slot(env):
     good, failed = batched.act_batch([0, 1], [obs, bad])
     assert isinstance(failed, ValueError) and "rgb_gripper" in str(failed)
     np.testing.assert_allclose(good, PolicyAgent(model, STATS, FakeLanguage(), env).act(obs), atol=1e-5)
+
+
+class _Recorder(torch.nn.Module):
+    """A stand-in model reading every step input: it records the frames it gets and sends a script."""
+
+    name, context, uses_state, uses_latents = "recorder", 1, False, False
+
+    def __init__(self, script):
+        super().__init__()
+        self.script, self.frames, self.config = script, [], None
+
+    def inference_keys(self):
+        return ()
+
+    def image_sizes(self):
+        return {}
+
+    def step_input_keys(self):
+        return ("robot_obs", "prev_action", "lag", "t")
+
+    def step_features(self, frame):
+        self.frames.append({k: v[0].numpy().copy() for k, v in frame.items()})
+        return torch.zeros(1, 1)
+
+    def act_batch(self, history, lang, memories):
+        return torch.from_numpy(self.script[len(self.frames) - 1])[None]
+
+
+def test_the_agent_gives_the_step_inputs_that_training_windows_carry(tmp_path):
+    from agents_fakes import scripted_actions
+
+    from nvs_agents.training.data import WindowDataset
+
+    store, _ = make_store(tmp_path / "play.h5", n_episodes=1, length=25)
+    data = WindowDataset(store, (), {}, 1, FakeLanguage().encode, progress=False)
+    expected = data.step_inputs(np.arange(25)[None], np.array([0]))
+    script = scripted_actions(25, phase=0.0)
+    np.testing.assert_array_equal(data.executed, script)  # the recording sent the script
+    env = gym.make("nvs_envs/Desk-v0", scene="D")
+    model = _Recorder(script)
+    agent = PolicyAgent(model, STATS, FakeLanguage(), env)
+    obs, _ = env.reset(seed=0)  # the episode's seed in record_episodes
+    agent.reset()
+    for t in range(25):
+        np.testing.assert_array_equal(agent.act(obs), script[t])
+        obs, *_ = env.step(script[t])
+    env.close()
+    for key in ("robot_obs", "prev_action", "lag", "t"):
+        got = np.stack([f[key] for f in model.frames])
+        np.testing.assert_allclose(got, expected[key][0], atol=1e-5, err_msg=key)
+    assert expected["lag"][0, 5:].any() and not expected["prev_action"][0, 0].any()

@@ -25,6 +25,15 @@ def _state_batch(model, b: int, g: torch.Generator) -> dict:
             "actions": torch.rand(b, k, 7, generator=g) * 2 - 1, "mask": mask}
 
 
+STEP_WIDTHS = {"robot_obs": 15, "prev_action": 7, "lag": 6}
+
+
+def _step_inputs(model, lead: tuple[int, ...], g: torch.Generator) -> dict:
+    """Random step inputs of the keys the model reads, with leading dims ``lead``."""
+    return {k: torch.randint(0, 360, lead, generator=g) if k == "t" else torch.randn(*lead, STEP_WIDTHS[k], generator=g)
+            for k in model.step_input_keys()}
+
+
 def _batch(model, b=2, length=None, seed=0):
     g = torch.Generator().manual_seed(seed)
     if model.uses_state:
@@ -38,7 +47,7 @@ def _batch(model, b=2, length=None, seed=0):
     batch.update(actions=torch.rand(b, length, 7, generator=g) * 2 - 1,
                  skill=torch.randint(0, 3, (b, length), generator=g),
                  keyframe=torch.rand(b, length, generator=g) > 0.5, mask=torch.ones(b, length, dtype=torch.bool),
-                 lang=torch.randn(b, 384, generator=g))
+                 lang=torch.randn(b, 384, generator=g), **_step_inputs(model, (b, length), g))
     batch["mask"][0, -3:] = False
     return batch
 
@@ -57,6 +66,7 @@ def test_every_variant_trains_and_acts(variant):
     sizes = {"robot_obs": 15, "scene_obs": 24}  # the state vectors a state model reads, else images
     frame = {k: torch.randn(1, sizes[k]) if k in sizes else torch.randint(0, 256, (1, 84, 84, 3), dtype=torch.uint8)
              for k in model.inference_keys()}
+    frame.update(_step_inputs(model, (1,), torch.Generator().manual_seed(1)))
     with torch.no_grad():
         feats = [model.step_features(frame) for _ in range(3)]
         action = model.act(torch.cat(feats)[None], torch.randn(1, 384), {})
@@ -82,7 +92,7 @@ def test_selector_is_causal():
     """A step's skill logits and action must not depend on later frames."""
     torch.manual_seed(0)
     model = make_model("nvspolicy").eval()
-    feats = torch.randn(1, 15, 5 * 32)
+    feats = torch.randn(1, 15, 5 * 32 + model.step_inputs.dim)
     lang = torch.randn(1, 384)
     with torch.no_grad():
         a = model._heads(feats, lang)

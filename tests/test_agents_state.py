@@ -145,9 +145,11 @@ def test_acting_ensembles_the_chunks_and_restarts_with_each_instruction(led_data
 def test_training_on_clean_labels_needs_them_in_the_dataset(tmp_path):
     from agents_fakes import make_store
 
-    store, _ = make_store(tmp_path / "play.h5", n_episodes=1, length=20)
+    store, _ = make_store(tmp_path / "play.h5", n_episodes=1, length=20, clean=False)
     with pytest.raises(ValueError, match="no clean_actions"):
         train(store, "state", "smoke", out=tmp_path / "a", language=FakeLanguage(), progress=False)
+    with pytest.raises(ValueError, match="no clean_actions"):
+        train(store, "nvspolicy", "smoke", out=tmp_path / "c", language=FakeLanguage(), progress=False)
     ckpt = train(store, "state", "smoke", out=tmp_path / "b", language=FakeLanguage(), progress=False,
                  model_overrides={"label": "executed"})
     assert ckpt.exists()

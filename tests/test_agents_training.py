@@ -73,6 +73,29 @@ def test_deferred_images_load_encoded_a_chunk_at_a_time(store):
     assert "rgb_novel" not in lazy.frames
 
 
+def test_windows_carry_clean_labels_step_inputs_and_resampled_phrasings(store):
+    from nvs_agents.training.state_data import StateDataset
+    from nvs_envs.tasks import train_phrasings
+
+    data = WindowDataset(store, (), {}, 8, FakeLanguage().encode, progress=False, label="clean",
+                         resample_phrasing=True)
+    np.testing.assert_array_equal(data.actions, store.read("clean_actions", 0, 60))
+    np.testing.assert_array_equal(data.executed, store.read("rel_actions", 0, 60))
+    state = StateDataset(store, FakeLanguage().encode, chunk=1)  # the state policy's own derivation
+    every = data.all_step_inputs()
+    for key, theirs in (("prev_action", state.prev_action), ("lag", state.lag), ("t", state.t)):
+        np.testing.assert_allclose(every[key], theirs, atol=1e-5, err_msg=key)
+    batch = data.sample(np.random.default_rng(1), 64)
+    first = batch["t"][:, 0]
+    assert (batch["t"] == first[:, None] + np.arange(8)).all() and batch["robot_obs"].shape == (64, 8, 15)
+    tasks = {a.task.decode() if isinstance(a.task, bytes) else a.task for a in store.annotations}
+    allowed = {tuple(v) for t in tasks for v in FakeLanguage().encode(train_phrasings(t))}
+    drawn = {tuple(v) for v in batch["lang"]}
+    assert drawn <= allowed and len(drawn) > len(store.annotations)  # paraphrases beyond each annotation's own
+    with pytest.raises(ValueError, match="unknown label"):
+        WindowDataset(store, (), {}, 8, FakeLanguage().encode, label="noisy")
+
+
 class _ArrayStore:
     """Three 20-frame episodes (D, D, A) whose images encode their frame index, partly annotated."""
 

@@ -21,6 +21,9 @@ import torch
 from torch import nn
 
 
+LABELS = ("clean", "executed")  # the action a model imitates: the expert's (DART) or the one sent
+
+
 class PolicyModel(nn.Module):
     """Base class: subclasses set ``name``, ``version``, ``config_class`` and the methods below."""
 
@@ -46,6 +49,14 @@ class PolicyModel(nn.Module):
     def inference_keys(self) -> tuple[str, ...]:
         """Image keys :meth:`step_features` reads from an observation (default: those of training)."""
         return self.frame_keys()
+
+    def step_input_keys(self) -> tuple[str, ...]:
+        """Step inputs (``robot_obs``, ``prev_action``, ``lag``, ``t``) each frame also carries, in
+        training windows and from the agent (default: none)."""
+        return ()
+
+    def fit_step_inputs(self, inputs: dict[str, Any]) -> None:
+        """Fit the step inputs' normalisation to every training frame's (a fresh run, before training)."""
 
     def image_sizes(self) -> dict[str, int]:
         """Square side each image key is resized to before it reaches the model."""

@@ -22,6 +22,14 @@ regresses it); ``novel_source="synthesis"`` (w/o PD) encodes ``rgb_novel`` from 
 wrapper (backend ``novel_backend``: ``warp`` or ``fused``) at inference instead of asking the
 student; ``novel_source="zeros"`` (w/o NS) feeds the encoding of an all-zero image, in
 training and at inference.
+
+Beyond the paper (switches, all on by default): the estimator also reads the step inputs of
+:mod:`~nvs_agents.models.step_inputs` (robot_obs, the previous action, the command lag and
+the time since the instruction), the policy imitates the expert's clean actions of a DART
+collection (``label``), and each window's instruction is drawn from all of its task's
+training paraphrases (``resample_phrasing``). The paper's policy reads images and language
+only; on this benchmark's demonstrations that measured far below what these inputs allow
+(docs/learning.md). The selector and the student read what the paper's do.
 """
 
 from __future__ import annotations
@@ -36,6 +44,7 @@ from torch import nn
 from nvs_agents.models.base import PolicyModel, transformer_stack
 from nvs_agents.models.encoders import ConvEncoder, ConvEncoderConfig
 from nvs_agents.models.heads import ActionHead, MixtureConfig, causal_mask, gaussian_kl, masked_mean
+from nvs_agents.models.step_inputs import StepInputFields
 from nvs_agents.models.vae import CycleVAE, VAEConfig, split_posterior
 
 NOVEL_SOURCES = ("student", "synthesis", "zeros")
@@ -43,8 +52,9 @@ REAL_VIEWS = ("rgb_static", "rgb_gripper")
 
 
 @dataclass(frozen=True)
-class NVSPolicyConfig:
-    """Every size and weight of NVSPolicy; the defaults are the paper's (see the module docstring)."""
+class NVSPolicyConfig(StepInputFields):
+    """Every size and weight of NVSPolicy; the defaults are the paper's, but for the step inputs,
+    label and paraphrases of StepInputFields (see the module docstring)."""
 
     disentangled: bool = True  # False: w/o FD
     novel_source: str = "student"  # "synthesis": w/o PD; "zeros": w/o NS
@@ -68,6 +78,7 @@ class NVSPolicyConfig:
     student_hidden: int = 256
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.novel_source not in NOVEL_SOURCES:
             raise ValueError(f"unknown novel_source {self.novel_source!r}; valid: {', '.join(NOVEL_SOURCES)}")
         if not isinstance(self.novel_backend, str) or not self.novel_backend:
@@ -82,7 +93,7 @@ class NVSPolicy(PolicyModel):
     """The hierarchical policy, its encoder (VAE or plain) and the student (see the module docstring)."""
 
     name: ClassVar[str] = "nvspolicy"
-    version: ClassVar[int] = 1
+    version: ClassVar[int] = 2
     config_class: ClassVar[type] = NVSPolicyConfig
 
     def __init__(self, config: NVSPolicyConfig = NVSPolicyConfig()) -> None:
@@ -102,7 +113,8 @@ class NVSPolicy(PolicyModel):
         self.selector_pos = nn.Parameter(torch.zeros(c.window, c.selector_dim))
         self.selector = transformer_stack(c.selector_dim, c.heads, c.selector_layers, 4 * c.selector_dim, c.dropout)
         self.selector_out = nn.Sequential(nn.LayerNorm(c.selector_dim), nn.Linear(c.selector_dim, c.n_skills))
-        self.estimator_in = nn.Linear(c.n_skills + 2 * r_dim, c.d_model)
+        self.step_inputs = c.step_inputs()
+        self.estimator_in = nn.Linear(c.n_skills + 2 * r_dim + self.step_inputs.dim, c.d_model)
         self.estimator_lang = nn.Linear(c.lang_dim, c.d_model)
         self.estimator_pos = nn.Parameter(torch.zeros(c.window, c.d_model))
         self.estimator = transformer_stack(c.d_model, c.heads, c.layers, c.ffn, c.dropout)
@@ -122,6 +134,15 @@ class NVSPolicy(PolicyModel):
 
     def inference_keys(self) -> tuple[str, ...]:
         return (*REAL_VIEWS, "rgb_novel") if self.config.novel_source == "synthesis" else REAL_VIEWS
+
+    def step_input_keys(self) -> tuple[str, ...]:
+        return self.step_inputs.keys
+
+    def fit_step_inputs(self, inputs: dict[str, Any]) -> None:
+        self.step_inputs.fit(inputs)
+
+    def _with_step_inputs(self, feats: torch.Tensor, frames: dict[str, torch.Tensor]) -> torch.Tensor:
+        return torch.cat([feats, self.step_inputs(frames)], dim=-1) if self.step_inputs.dim else feats
 
     def image_sizes(self) -> dict[str, int]:
         return {k: self.config.vae.image_size for k in ("rgb_static", "rgb_gripper", "rgb_novel")}
@@ -167,7 +188,7 @@ class NVSPolicy(PolicyModel):
     def _heads(self, feats: torch.Tensor, lang: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Features (B, L, F) -> skill logits (B, L, 3) and action parameters, causally."""
         s, r = self.s_dim, self.r_dim
-        s_st, r_st, s_wr, r_wr, s_syn = torch.split(feats, [s, r, s, r, s], dim=-1)
+        s_st, r_st, s_wr, r_wr, s_syn, steps = torch.split(feats, [s, r, s, r, s, self.step_inputs.dim], dim=-1)
         length = feats.shape[1]
         mask = causal_mask(length, feats.device)
         x = self.selector_in(torch.cat([s_st, s_wr, s_syn], -1)) + self.selector_lang(lang)[:, None] \
@@ -176,7 +197,7 @@ class NVSPolicy(PolicyModel):
         q = logits.softmax(-1)
         hard = F.one_hot(q.argmax(-1), self.config.n_skills).to(q.dtype)
         skill = hard + q - q.detach()  # straight-through: the chosen skill forward, soft gradient back
-        y = self.estimator_in(torch.cat([skill, r_st, r_wr], -1)) + self.estimator_lang(lang)[:, None] \
+        y = self.estimator_in(torch.cat([skill, r_st, r_wr, steps], -1)) + self.estimator_lang(lang)[:, None] \
             + self.estimator_pos[:length]
         h = self.estimator_norm(self.estimator(y, mask=mask, is_causal=True))
         return logits, self.head(h)
@@ -202,7 +223,7 @@ class NVSPolicy(PolicyModel):
                 else:
                     distill = (mu - teacher.detach()).pow(2).sum(-1)
                 out["distill"] = masked_mean(distill, key_mask)
-        feats = torch.cat([s_st, r_st, s_wr, r_wr, s_syn], dim=-1)
+        feats = self._with_step_inputs(torch.cat([s_st, r_st, s_wr, r_wr, s_syn], dim=-1), batch)
         logits, params = self._heads(feats, batch["lang"])
         arm, grip = self.head.nll(params, batch["actions"])
         out["action"] = masked_mean(arm + grip, mask)
@@ -228,7 +249,7 @@ class NVSPolicy(PolicyModel):
             s_syn = self._view("rgb_novel", frame)[0]
         else:
             s_syn = self._blank(s_st)
-        return torch.cat([s_st, r_st, s_wr, r_wr, s_syn], dim=-1)
+        return self._with_step_inputs(torch.cat([s_st, r_st, s_wr, r_wr, s_syn], dim=-1), frame)
 
     def act(self, history: torch.Tensor, lang: torch.Tensor, memory: dict[str, Any]) -> torch.Tensor:
         return self.act_batch(history, lang, [memory])[0]

@@ -25,8 +25,11 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from nvs_agents.models.base import LABELS
 from nvs_agents.models.skills import SkillLabelConfig, label_episode
+from nvs_agents.models.state import command_lag
 from nvs_envs.images import resize_images
+from nvs_envs.tasks.language import train_phrasings
 
 IMAGE_KEYS = ("rgb_static", "rgb_gripper", "rgb_novel")
 
@@ -88,12 +91,22 @@ class WindowDataset:
         stats: reuse these statistics (a resumed run) instead of computing them.
         scenes: train only on the annotations of episodes in these scenes (default: all).
         defer_images: load no images now; :meth:`load_frames` reads them later (e.g. encoded).
+        label: the ``actions`` imitated: ``clean`` (the expert's, without its DART noise) or
+            ``executed`` (the ones sent, which the step inputs always are).
+        resample_phrasing: draw each window's instruction from all of its task's training
+            paraphrases instead of the annotation's own.
     """
 
     def __init__(self, store: Store, frame_keys: Sequence[str], sizes: dict[str, int], window: int,
                  lang_embed: Any, stats: Stats | None = None, skills: SkillLabelConfig = SkillLabelConfig(),
                  chunk: int = 512, progress: bool = True, scenes: Sequence[str] | None = None,
-                 defer_images: bool = False) -> None:
+                 defer_images: bool = False, label: str = "executed", resample_phrasing: bool = False) -> None:
+        if label not in LABELS:
+            raise ValueError(f"unknown label {label!r}; valid: {', '.join(LABELS)}")
+        if label == "clean" and "clean_actions" not in store.keys:
+            raise ValueError("the dataset has no clean_actions (collected before they were recorded, or with "
+                             "--no-clean-actions): train with label 'executed' (--set label=executed) or collect "
+                             "again")
         unknown = [k for k in frame_keys if k not in IMAGE_KEYS]
         if unknown:
             raise ValueError(f"unknown image keys {unknown}; valid: {', '.join(IMAGE_KEYS)}")
@@ -111,7 +124,8 @@ class WindowDataset:
                              f"{small}: render it again at that size (nvs-collect render --image-size)")
         self.window = window
         n = int(store.n_frames)
-        actions = store.read("rel_actions", 0, n).astype(np.float32)
+        executed = store.read("rel_actions", 0, n).astype(np.float32)
+        actions = store.read("clean_actions", 0, n).astype(np.float32) if label == "clean" else executed
         robot_obs = store.read("robot_obs", 0, n).astype(np.float32)
         skill = np.zeros(n, np.int64)
         scene_of = np.empty(n, dtype=object)
@@ -122,7 +136,9 @@ class WindowDataset:
         anns, self.scenes = select_annotations(store, scenes)
         runs = _merge_ranges([(int(a.start), int(a.stop)) for a in anns])
         self.index = np.concatenate([np.arange(a, b) for a, b in runs])
-        self.actions, self.robot_obs = actions[self.index], robot_obs[self.index]
+        self.actions, self.robot_obs = actions[self.index], robot_obs[self.index]  # labels, states
+        self.executed = executed[self.index]  # what was sent: the previous action and the command lag
+        self._sent = np.concatenate([np.zeros((1, 6)), np.cumsum(self.executed[:, :6], axis=0, dtype=np.float64)])
         self.skill, self.episode_scene = skill[self.index], scene_of[self.index]
         self.stats = stats if stats is not None else Stats.compute(self.actions, self.robot_obs)
         self.frames: dict[str, np.ndarray] = {}
@@ -134,11 +150,15 @@ class WindowDataset:
                 self.load_frames(key)
         local = np.searchsorted(self.index, [int(a.start) for a in anns])
         self.bounds = np.stack([local, local + [int(a.stop) - int(a.start) for a in anns]], 1).astype(np.int64)
-        phrasings = [_text(a.phrasing) for a in anns]
-        unique = sorted(set(phrasings))
+        tasks = sorted({_text(a.task) for a in anns})
+        self.task_of = np.array([tasks.index(_text(a.task)) for a in anns], np.int64)
+        texts = [train_phrasings(t) if resample_phrasing else [] for t in tasks]
+        own = [_text(a.phrasing) for a in anns]
+        unique = sorted(set(own) | {p for ps in texts for p in ps})
         table = np.asarray(lang_embed(unique), np.float32)
         index = {p: i for i, p in enumerate(unique)}
-        self.lang = table[[index[p] for p in phrasings]]
+        self.lang = table[[index[p] for p in own]]  # each annotation's own phrasing
+        self._paraphrases = [table[[index[p] for p in ps]] for ps in texts] if resample_phrasing else None
 
     @property
     def n_frames(self) -> int:
@@ -178,9 +198,32 @@ class WindowDataset:
         mask = steps < stop[:, None]
         idx = np.minimum(steps, stop[:, None] - 1)
         batch = {k: v[idx] for k, v in self.frames.items()}
+        if self._paraphrases is None:
+            lang = self.lang[which]
+        else:  # each window's instruction drawn from all of its task's training paraphrases
+            lang = np.stack([self._paraphrases[t][int(rng.integers(len(self._paraphrases[t])))]
+                             for t in self.task_of[which]])
         batch.update(actions=self.actions[idx], skill=self.skill[idx], keyframe=self.keyframe[idx], mask=mask,
-                     lang=self.lang[which])
+                     lang=lang, **self.step_inputs(idx, start))
         return batch
+
+    def step_inputs(self, idx: np.ndarray, start: np.ndarray) -> dict[str, np.ndarray]:
+        """What the agent knows at frames ``idx`` (B, L) of annotations starting at ``start`` (B,):
+        ``robot_obs``, the action sent at the step before (``prev_action``, zeros at the first), the
+        ``lag`` of the hand behind the actions sent since the start and the steps ``t`` since it."""
+        return self._inputs(idx, np.broadcast_to(start[:, None], idx.shape))
+
+    def all_step_inputs(self) -> dict[str, np.ndarray]:
+        """:meth:`step_inputs` of every frame of every annotation (to fit a model's normalisation)."""
+        idx = np.concatenate([np.arange(a, b) for a, b in self.bounds])
+        return self._inputs(idx, np.concatenate([np.full(b - a, a) for a, b in self.bounds]))
+
+    def _inputs(self, idx: np.ndarray, first: np.ndarray) -> dict[str, np.ndarray]:
+        t = idx - first
+        prev = np.where((t > 0)[..., None], self.executed[np.maximum(idx - 1, 0)], 0.0).astype(np.float32)
+        commanded = (self._sent[idx] - self._sent[first]).astype(np.float32)
+        lag = command_lag(commanded, self.robot_obs[idx, :6], self.robot_obs[first, :6])
+        return {"robot_obs": self.robot_obs[idx], "prev_action": prev, "lag": lag, "t": t.astype(np.int64)}
 
 
 def select_annotations(store: Store, scenes: Sequence[str] | None = None) -> tuple[list[Any], tuple[str, ...]]:

@@ -18,10 +18,9 @@ from typing import Any
 import numpy as np
 
 from nvs_agents.models.state import command_lag
+from nvs_agents.models.base import LABELS
 from nvs_agents.training.data import Store, _text, select_annotations
 from nvs_envs.tasks.language import train_phrasings
-
-LABELS = ("clean", "executed")
 
 
 class StateDataset:

@@ -378,8 +378,13 @@ def _train(data: str | Path | Store, variant: str, p: Preset, seed: int, out: Pa
             model.set_normalisation(model.inputs(raw["robot_obs"], raw["scene_obs"], raw["prev_action"], raw["lag"],
                                                  raw["t"]))
     else:
+        c = model.config
         data_set = WindowDataset(store, model.frame_keys(), model.image_sizes(), model.context, language.encode,
-                                 stats, progress=progress, scenes=scenes, defer_images=model.uses_latents)
+                                 stats, progress=progress, scenes=scenes, defer_images=model.uses_latents,
+                                 label=getattr(c, "label", "executed"),
+                                 resample_phrasing=getattr(c, "resample_phrasing", False))
+        if payload is None and model.step_input_keys():
+            model.fit_step_inputs(data_set.all_step_inputs())
     metadata = {"data": str(data) if isinstance(data, (str, Path)) else repr(data), "n_frames": data_set.n_frames,
                 "n_annotations": len(data_set.bounds), "scenes": list(data_set.scenes),
                 "data_versions": getattr(store, "versions", None)}
