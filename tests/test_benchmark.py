@@ -123,6 +123,15 @@ def make_key_recorder(env, seed):
     return CallableAgent(lambda obs: SEEN_KEYS.append(set(obs)) or STILL.copy())
 
 
+SEEN_BACKENDS: list[str] = []
+
+
+def make_backend_recorder(env, seed):
+    """Records the class of the novel-view wrapper's synthesis backend of the env it acts in."""
+    SEEN_BACKENDS.append(type(env.backend).__name__)
+    return CallableAgent(lambda obs: STILL.copy())
+
+
 # ----------------------------------------------------------------- the chains
 def test_chain_counts_and_spread():
     chains = sample_chains()
@@ -480,6 +489,22 @@ def test_summary_metrics():
     assert s["failure_reasons"] == {"agent_nan": 1, "timeout": 1} and s["completed_chains"] == 1
     table = compare_table({"A": [s, s], "B": [s]})
     assert "| A | 2 |" in table and "66.7 ± 0.0%" in table and "| B | 1 |" in table
+
+
+def test_cli_sets_the_novel_view_backend(tmp_path, capsys):
+    SEEN_BACKENDS.clear()
+    run = ["--agent", "test_benchmark:make_backend_recorder", "--num-chains", "1", "--workers", "0", "--ep-len", "2",
+           "--no-progress", "--nvs"]
+    assert cli.main(run + ["--out", str(tmp_path / "warp")]) == 0
+    assert cli.main(run + ["--novel-backend", "fused", "--out", str(tmp_path / "fused")]) == 0
+    assert SEEN_BACKENDS[0] != SEEN_BACKENDS[1] and "fused" in SEEN_BACKENDS[1].lower()
+    config = json.loads((tmp_path / "fused" / "results.json").read_text())["config"]
+    assert config["wrappers"][0]["kwargs"] == {"backend": "fused"}
+    capsys.readouterr()
+    assert cli.main(run[:-1] + ["--novel-backend", "fused", "--out", str(tmp_path / "x")]) == 2
+    assert "add --nvs" in capsys.readouterr().err
+    assert cli.main(run + ["--novel-backend", "magic", "--out", str(tmp_path / "y")]) == 2
+    assert "unknown --novel-backend 'magic'" in capsys.readouterr().err
 
 
 def test_cli_on_two_chains_with_a_video(tmp_path, capsys):

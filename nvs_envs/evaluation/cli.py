@@ -2,6 +2,7 @@
 
     nvs-eval --agent expert --num-chains 100 --workers 2 --out outputs/expert_D
     nvs-eval --agent outputs/nvspolicy/ckpt.pt --scene D --nvs --out outputs/nvs_D_s0 --seed 0
+    nvs-eval --agent runs/D/nvspolicy_no_pd/checkpoint.pt --nvs --novel-backend fused --out outputs/no_pd_fused
     nvs-eval --agent expert --out outputs/expert_D --resume        # finish a killed run
     nvs-eval --agent expert --workers 8 --backend ray --address 127.0.0.1:6379 --out outputs/expert_D
     nvs-eval --agent runs/state_D/checkpoint.pt --protocol tasks --starts 20 --obs-mode state   # per task
@@ -23,7 +24,7 @@ from nvs_envs import EP_LEN
 from nvs_envs.envs.desk_env import OBS_MODES
 from nvs_envs.evaluation.agents import BUILTIN_AGENTS, default_obs_mode
 from nvs_envs.evaluation.results import compare_table, format_table
-from nvs_envs.evaluation.runner import NVS_WRAPPER, PHRASINGS, EvalConfig, evaluate
+from nvs_envs.evaluation.runner import NVS_WRAPPER, PHRASINGS, EvalConfig, WrapperSpec, evaluate
 from nvs_envs.evaluation.sequences import NUM_CHAINS
 from nvs_envs.evaluation.tasks_eval import TaskEvalConfig, evaluate_tasks, format_tasks_table
 from nvs_envs.pool import add_backend_arguments, backend_from
@@ -54,6 +55,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the block yaws, phrasings and a stochastic agent (default: 0)")
     p.add_argument("--nvs", action="store_true", help="wrap the env with the novel-view observation wrapper")
+    p.add_argument("--novel-backend", default=None, metavar="NAME",
+                   help="with --nvs: the wrapper's synthesis backend (warp, fused, ...; default: the wrapper's), "
+                        "which an NVSPolicy w/o PD agent then reads")
     p.add_argument("--obs-mode", default=None, choices=OBS_MODES,
                    help="observation mode (default: what the agent reads: state for expert, random and "
                         "checkpoints of state models, else rgb; rgb with --nvs)")
@@ -63,6 +67,20 @@ def _parser() -> argparse.ArgumentParser:
                         "table (default: chains)")
     p.add_argument("--starts", type=int, default=20, help="tasks protocol: sampled starts per task (default: 20)")
     return p
+
+
+def _wrappers(args: argparse.Namespace) -> tuple[WrapperSpec, ...]:
+    """The run's wrappers: the novel-view wrapper with --nvs, on --novel-backend's backend if given."""
+    if args.novel_backend is None:
+        return (NVS_WRAPPER,) if args.nvs else ()
+    from nvs_envs.nvs import available_backends
+
+    if not args.nvs:
+        raise ValueError("--novel-backend sets the backend of the novel-view wrapper: add --nvs")
+    if args.novel_backend not in available_backends():
+        raise ValueError(f"unknown --novel-backend {args.novel_backend!r}; available: "
+                         f"{', '.join(available_backends())}")
+    return (WrapperSpec(NVS_WRAPPER.target, {"backend": args.novel_backend}),)
 
 
 def _default_out(agent: str, scene: str) -> Path:
@@ -82,8 +100,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _tasks_main(args, obs_mode)
     try:
         config = EvalConfig(agent=args.agent, num_chains=args.num_chains, scene=args.scene, ep_len=args.ep_len,
-                            phrasing=args.phrasing, obs_mode=obs_mode, seed=args.seed,
-                            wrappers=(NVS_WRAPPER,) if args.nvs else ())
+                            phrasing=args.phrasing, obs_mode=obs_mode, seed=args.seed, wrappers=_wrappers(args))
         out = Path(args.out) if args.out else _default_out(args.agent, args.scene)
         results = evaluate(config, out, workers=args.workers, resume=args.resume, video=args.video,
                            progress=not args.no_progress, backend=backend_from(args), batch=args.batch)
@@ -105,8 +122,7 @@ def _tasks_main(args: argparse.Namespace, obs_mode: str) -> int:
     """``nvs-eval --protocol tasks``: the per-task table, tasks.json and tasks.png."""
     try:
         config = TaskEvalConfig(agent=args.agent, starts=args.starts, scene=args.scene, ep_len=args.ep_len,
-                                phrasing=args.phrasing, obs_mode=obs_mode, seed=args.seed,
-                                wrappers=(NVS_WRAPPER,) if args.nvs else ())
+                                phrasing=args.phrasing, obs_mode=obs_mode, seed=args.seed, wrappers=_wrappers(args))
         out = Path(args.out) if args.out else Path(f"{_default_out(args.agent, args.scene)}_tasks")
         results = evaluate_tasks(config, out, workers=args.workers, resume=args.resume,
                                  progress=not args.no_progress, backend=backend_from(args), batch=args.batch)
