@@ -11,6 +11,10 @@
   window does.
 
 Left out of HULC: the contrastive vision-language loss and the hierarchical feature fusion.
+Added (switches, on by default, as in NVSPolicy and GCBC): the decoder also reads the step
+inputs (robot_obs, the previous action, the command lag, the time since the instruction; the
+plan networks read the images' features only), and it imitates the clean actions of a DART
+collection.
 """
 
 from __future__ import annotations
@@ -26,11 +30,13 @@ from nvs_agents.models.base import PolicyModel, transformer_stack
 from nvs_agents.models.encoders import ConvEncoderConfig
 from nvs_agents.models.gcbc import PerceptionEncoder, _static
 from nvs_agents.models.heads import ActionHead, MixtureConfig, masked_mean
+from nvs_agents.models.step_inputs import StepInputFields
 
 
 @dataclass(frozen=True)
-class HULCConfig:
-    """Sizes of HULC's networks (HULC's own values where the spec gives them)."""
+class HULCConfig(StepInputFields):
+    """Sizes of HULC's networks (HULC's own values where the spec gives them), and what its decoder
+    also reads per step (StepInputFields)."""
 
     static: ConvEncoderConfig = field(default_factory=_static)
     gripper: ConvEncoderConfig = field(default_factory=ConvEncoderConfig)
@@ -52,6 +58,7 @@ class HULCConfig:
     mixture: MixtureConfig = field(default_factory=MixtureConfig)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.replan_every < 1 or self.replan_every > self.window:
             raise ValueError(f"replan_every must lie in [1, window={self.window}], got {self.replan_every}")
 
@@ -66,13 +73,14 @@ class HULC(PolicyModel):
     """Latent-plan policy (see the module docstring)."""
 
     name: ClassVar[str] = "hulc"
-    version: ClassVar[int] = 1
+    version: ClassVar[int] = 2
     config_class: ClassVar[type] = HULCConfig
 
     def __init__(self, config: HULCConfig = HULCConfig()) -> None:
         super().__init__(config)
         c = config
         self.perception = PerceptionEncoder(c.static, c.gripper)
+        self.step_inputs = c.step_inputs()
         feat = self.perception.out_dim
         plan_size = c.plan_vars * c.plan_classes
         self.recog_in = nn.Linear(feat, c.d_model)
@@ -83,7 +91,8 @@ class HULC(PolicyModel):
                                       nn.Linear(c.proposal_hidden, c.proposal_hidden), nn.ReLU(),
                                       nn.Linear(c.proposal_hidden, plan_size))
         self.plan_proj = nn.Linear(plan_size, c.plan_embed)
-        self.decoder = nn.GRU(feat + c.plan_embed + c.lang_dim, c.decoder_hidden, batch_first=True)
+        self.decoder = nn.GRU(feat + self.step_inputs.dim + c.plan_embed + c.lang_dim, c.decoder_hidden,
+                              batch_first=True)
         self.head = ActionHead(c.decoder_hidden, c.mixture)
 
     def frame_keys(self) -> tuple[str, ...]:
@@ -92,11 +101,18 @@ class HULC(PolicyModel):
     def image_sizes(self) -> dict[str, int]:
         return {"rgb_static": self.config.static.image_size, "rgb_gripper": self.config.gripper.image_size}
 
+    def step_input_keys(self) -> tuple[str, ...]:
+        return self.step_inputs.keys
+
+    def fit_step_inputs(self, inputs: dict[str, Any]) -> None:
+        self.step_inputs.fit(inputs)
+
     def _plan_logits(self, net_out: torch.Tensor) -> torch.Tensor:
         return net_out.reshape(*net_out.shape[:-1], self.config.plan_vars, self.config.plan_classes)
 
     def _decode(self, feats: torch.Tensor, plan: torch.Tensor, lang: torch.Tensor,
                 hidden: torch.Tensor | None = None) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+        """The decoder over per-step features (perception and step inputs) under a plan."""
         steps = feats.shape[1]
         ctx = torch.cat([self.plan_proj(plan.flatten(-2)), lang], dim=-1)[:, None].expand(-1, steps, -1)
         out, hidden = self.decoder(torch.cat([feats, ctx], dim=-1), hidden)
@@ -117,23 +133,26 @@ class HULC(PolicyModel):
         u = torch.rand(post.shape, generator=generator, device=post.device).clamp(1e-9, 1 - 1e-9)
         probs = post.softmax(-1)
         hard = F.one_hot((post - torch.log(-torch.log(u))).argmax(-1), c.plan_classes).to(probs.dtype)
-        params, _ = self._decode(feats, hard + probs - probs.detach(), batch["lang"])
+        decoded = torch.cat([feats, self.step_inputs(batch)], dim=-1) if self.step_inputs.dim else feats
+        params, _ = self._decode(decoded, hard + probs - probs.detach(), batch["lang"])
         arm, grip = self.head.nll(params, batch["actions"])
         out = {"action": masked_mean(arm + grip, mask), "plan_kl": kl.mean()}
         out["loss"] = out["action"] + c.kl_beta * out["plan_kl"]
         return out
 
     def step_features(self, frame: dict[str, torch.Tensor]) -> torch.Tensor:
-        return self.perception(frame)
+        feats = self.perception(frame)
+        return torch.cat([feats, self.step_inputs(frame)], dim=-1) if self.step_inputs.dim else feats
 
     def act(self, history: torch.Tensor, lang: torch.Tensor, memory: dict[str, Any]) -> torch.Tensor:
         c = self.config
-        feats = history[:, -1:]
+        decoded = history[:, -1:]
+        feats = decoded[..., :self.perception.out_dim]
         steps = memory.get("steps", 0)
         if steps % c.replan_every == 0:
             prior = self._plan_logits(self.proposal(torch.cat([feats[:, 0], lang], dim=-1)))
             memory["plan"] = F.one_hot(prior.argmax(-1), c.plan_classes).to(feats.dtype)
             memory["hidden"] = None
-        params, memory["hidden"] = self._decode(feats, memory["plan"], lang, memory["hidden"])
+        params, memory["hidden"] = self._decode(decoded, memory["plan"], lang, memory["hidden"])
         memory["steps"] = steps + 1
         return self.head.mode({k: v[0, -1] for k, v in params.items()})
