@@ -25,7 +25,7 @@ from collections import Counter, deque
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
-from typing import Any, Protocol
+from typing import Any, Protocol, Self
 
 MAX_JOB_DEATHS = 3  # a job that kills its worker this often ends the run
 MAX_START_FAILURES = 3  # workers dying before they are ready: the set-up itself is broken
@@ -115,7 +115,20 @@ def _close_worker(worker: Any) -> None:
         close()
 
 
-class InProcessPool:
+class ClosingPool:
+    """A pool's context manager: ``with`` closes it (its workers, its Ray instance) however it ends."""
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class InProcessPool(ClosingPool):
     """Runs the jobs one after the other in this process (no protection against a crash)."""
 
     def __init__(self, spec: WorkerSpec) -> None:
@@ -132,12 +145,6 @@ class InProcessPool:
         if self._worker is not None:
             _close_worker(self._worker)
             self._worker = None
-
-    def __enter__(self) -> InProcessPool:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def _watch_parent(parent: int) -> None:
@@ -238,7 +245,7 @@ class _Map:
             raise WorkerDiedError(message)
 
 
-class ProcessPool:
+class ProcessPool(ClosingPool):
     """``workers`` spawned processes; see the module docstring for what happens when one dies.
 
     ``label(job)`` names a job in errors; ``on_lost(job, exitcode)``, when given, is the result
@@ -338,12 +345,6 @@ class ProcessPool:
                 p.proc.join()
             p.conn.close()
         self._procs.clear()
-
-    def __enter__(self) -> ProcessPool:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def make_pool(spec: WorkerSpec, workers: int, backend: Backend = Backend(), *, in_process: bool = False,

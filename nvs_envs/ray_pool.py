@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from nvs_envs.pool import (
-    JOBS_PER_WORKER, MAX_JOB_DEATHS, MAX_START_FAILURES, STOP_TIMEOUT_S, RemoteTraceback, WorkerSpec,
+    JOBS_PER_WORKER, MAX_JOB_DEATHS, MAX_START_FAILURES, STOP_TIMEOUT_S, ClosingPool, RemoteTraceback, WorkerSpec,
     _close_worker, _Map, single_thread_workers,
 )
 
@@ -59,7 +59,7 @@ class _Slot:
     ref: Any = None  # the ref of that job's result
 
 
-class RayPool:
+class RayPool(ClosingPool):
     """``workers`` Ray actors (one CPU each) on the cluster at ``address``; see the module docstring.
 
     Ray is started on the first map (``ray.init(address=address)``; None: a new local instance,
@@ -158,12 +158,6 @@ class RayPool:
         if self._owns_ray and self.ray.is_initialized():
             self.ray.shutdown()
             self._owns_ray = False
-
-    def __enter__(self) -> RayPool:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def _first_line(err: BaseException) -> str:
