@@ -180,6 +180,44 @@ def test_ablation_starts_from_a_trained_vae(store, tmp_path):
               preset_overrides=fast, model_overrides={**SMALL, "vae": VAEConfig(s_dim=8)}, vae_from=teacher)
 
 
+class _CountingStore:
+    """The store, counting the image frames read from it."""
+
+    def __init__(self, store):
+        self._store, self.image_frames = store, 0
+
+    def __getattr__(self, name):
+        return getattr(self._store, name)
+
+    def read(self, key, start, stop):
+        self.image_frames += (stop - start) * key.startswith("rgb_")
+        return self._store.read(key, start, stop)
+
+
+def test_encoded_latents_are_cached_for_resumes_and_runs_on_the_same_vae(store, tmp_path):
+    fast = {**FAST, "vae_steps": 3, "steps": 6}
+    kw = {"language": FakeLanguage(), "progress": False, "model_overrides": SMALL}
+    teacher = train(store, "nvspolicy", "smoke", seed=0, out=tmp_path / "a", preset_overrides=fast, **kw)
+    cached = sorted(p.name for p in (tmp_path / "a" / "latents").iterdir())
+    assert len(cached) == 4 and sum(".keyframe." in n for n in cached) == 1, cached  # 3 views + novel flags
+    counting = _CountingStore(store)
+    resumed = train(counting, "nvspolicy", "smoke", out=tmp_path / "a", resume=True,
+                    preset_overrides={**fast, "steps": 12}, **kw)
+    assert counting.image_frames == 0  # no image read again
+    fresh = train(store, "nvspolicy", "smoke", seed=0, out=tmp_path / "b", preset_overrides={**fast, "steps": 12},
+                  **kw)
+    for k, v in load_checkpoint(fresh)["state_dict"].items():  # the cache changes nothing that is learned
+        torch.testing.assert_close(load_checkpoint(resumed)["state_dict"][k], v, rtol=0, atol=0)
+    counting = _CountingStore(store)
+    train(counting, "nvspolicy_no_ns", "smoke", seed=1, out=tmp_path / "c", preset_overrides=fast, vae_from=teacher,
+          **kw)
+    assert counting.image_frames == 0 and not (tmp_path / "c" / "latents").exists()
+    counting = _CountingStore(store)
+    train(counting, "nvspolicy", "smoke", seed=5, out=tmp_path / "d", preset_overrides=fast, **kw)
+    assert counting.image_frames > 0  # another VAE: its own posteriors
+    assert set(p.name for p in (tmp_path / "d" / "latents").iterdir()).isdisjoint(cached)
+
+
 def test_deterministic_and_resumable(store, tmp_path):
     lang = FakeLanguage()
     a = train(store, "gcbc", "smoke", seed=3, out=tmp_path / "a", language=lang, progress=False,

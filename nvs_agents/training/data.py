@@ -185,6 +185,15 @@ class WindowDataset:
         if key == "rgb_novel":
             self.keyframe = keyframe
 
+    def put_frames(self, name: str, values: np.ndarray, keyframe: np.ndarray | None = None) -> None:
+        """Keep ``values`` (one row per frame, e.g. posteriors :meth:`load_frames` made earlier) as
+        ``name``; ``keyframe`` is the per-frame flag that loading ``rgb_novel`` sets."""
+        if len(values) != self.n_frames or (keyframe is not None and keyframe.shape != (self.n_frames,)):
+            raise ValueError(f"{name}: {len(values)} rows for {self.n_frames} frames")
+        self.frames[name] = values
+        if keyframe is not None:
+            self.keyframe = keyframe.astype(bool)
+
     def nbytes(self) -> int:
         """Memory held by the loaded frame arrays."""
         return int(sum(a.nbytes for a in self.frames.values()))

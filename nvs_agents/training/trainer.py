@@ -2,8 +2,9 @@
 
 A run trains in stages: NVSPolicy with the disentangled encoder first trains the
 cycle-consistent VAE on rendered view pairs (stage ``vae``), then encodes every frame once with
-the frozen encoder, reading the images from the dataset a chunk at a time, and trains the
-policy and student on those cached posteriors (stage ``policy``); every other model has the
+the frozen encoder, reading the images from the dataset a chunk at a time (the posteriors are
+cached in ``<out>/latents`` for a resume, or an ablation started from the same VAE, to reuse),
+and trains the policy and student on them (stage ``policy``); every other model has the
 ``policy`` stage only, encoders trained end to end.
 AdamW throughout. One file, ``<out>/checkpoint.pt``, holds everything (see checkpoint.py) and
 is rewritten every ``ckpt_every`` steps and at the end of each stage, together with
@@ -20,7 +21,10 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
 import json
+import os
+import tempfile
 from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -39,6 +43,7 @@ from nvs_agents.training.pairs import collect_view_pairs, distorted_batch
 from nvs_agents.training.state_data import StateDataset
 
 CHECKPOINT = "checkpoint.pt"
+LATENTS = "latents"  # the run folder's cache of encoded posteriors
 
 
 @dataclass(frozen=True)
@@ -269,8 +274,29 @@ def _take_vae(model: PolicyModel, path: str | Path) -> dict[str, Any]:
     return {"steps": done, "history": rows}
 
 
-def _encode_frames(model: PolicyModel, data: WindowDataset, device: torch.device) -> None:
-    """Read each image key of ``data`` from its store as the frozen VAE's packed posteriors (``lat_*``)."""
+def _latent_file(model: PolicyModel, data: WindowDataset, store: Store, key: str) -> str | None:
+    """The cache file name of ``key``'s posteriors: a digest of the frozen VAE's weights, the image
+    size, the frames loaded and the dataset file (its path, size and time); None for a store without a file."""
+    path = getattr(store, "path", None)
+    if path is None:
+        return None
+    h = hashlib.sha256()
+    for name, value in sorted(model.vae.state_dict().items()):  # type: ignore[attr-defined]
+        h.update(name.encode())
+        h.update(value.detach().cpu().contiguous().numpy().tobytes())
+    stat = os.stat(path)
+    h.update(f"{key}:{model.image_sizes()[key]}:{Path(path).resolve()}:{stat.st_size}:{stat.st_mtime_ns}".encode())
+    h.update(np.ascontiguousarray(data.index).tobytes())
+    return f"{key}-{h.hexdigest()[:20]}.npy"
+
+
+def _encode_frames(model: PolicyModel, data: WindowDataset, store: Store, device: torch.device,
+                   caches: list[Path], write: bool) -> None:
+    """Read each image key of ``data`` from its store as the frozen VAE's packed posteriors (``lat_*``).
+
+    Posteriors are read from the first of ``caches`` (folders) that holds them for this VAE and
+    data, else encoded and, with ``write``, saved to ``caches[0]``, so that a resumed run or an
+    ablation on the same VAE skips the encoding."""
     model.eval()
 
     def encode(images: np.ndarray) -> np.ndarray:
@@ -278,7 +304,27 @@ def _encode_frames(model: PolicyModel, data: WindowDataset, device: torch.device
             return model.encode_latents(torch.from_numpy(images).to(device)).cpu().numpy()
 
     for key in model.frame_keys():
-        data.load_frames(key, transform=encode, name="lat_" + key.removeprefix("rgb_"))
+        name, file = "lat_" + key.removeprefix("rgb_"), _latent_file(model, data, store, key)
+        hit = next((d for d in caches if file and (d / file).exists()), None)
+        if hit is not None:
+            flags = hit / (file[:-4] + ".keyframe.npy")
+            data.put_frames(name, np.load(hit / file), np.load(flags) if key == "rgb_novel" else None)
+            continue
+        data.load_frames(key, transform=encode, name=name)
+        if write and file is not None:
+            caches[0].mkdir(parents=True, exist_ok=True)
+            if key == "rgb_novel":
+                _save_atomic(caches[0] / (file[:-4] + ".keyframe.npy"), data.keyframe)
+            _save_atomic(caches[0] / file, data.frames[name])
+
+
+def _save_atomic(path: Path, values: np.ndarray) -> None:
+    """``np.save`` through a temporary file of its own, so that an interrupted write leaves no cache
+    entry and two runs filling the same cache never read half a file."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "wb") as fh:
+        np.save(fh, values)
+    os.replace(tmp, path)
 
 
 def _collection_config(store: Store) -> dict[str, Any]:
@@ -399,6 +445,8 @@ def _train(data: str | Path | Store, variant: str, p: Preset, seed: int, out: Pa
         run.state["steps"]["vae"] = vae_state["steps"]
         run.state["history"] = vae_state["history"]
         metadata["vae_from"] = str(vae_from)
+    elif payload is not None and "vae_from" in payload["metadata"]:
+        metadata["vae_from"] = payload["metadata"]["vae_from"]
 
     if model.uses_latents:
         vae = model.vae  # type: ignore[attr-defined]
@@ -415,7 +463,8 @@ def _train(data: str | Path | Store, variant: str, p: Preset, seed: int, out: Pa
             run.stage("vae", p.vae_steps, vae, p.vae_lr, vae_draw, vae.loss)
             vae.requires_grad_(False)
             del pairs
-        _encode_frames(model, data_set, dev)
+        caches = [out / LATENTS] + ([Path(metadata["vae_from"]).parent / LATENTS] if "vae_from" in metadata else [])
+        _encode_frames(model, data_set, store, dev, caches, write=dist.main)
 
     def policy_draw() -> tuple[Any, ...]:
         return to_torch(data_set.sample(run.rng, batch), dev), run.gen
