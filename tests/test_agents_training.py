@@ -261,6 +261,16 @@ def test_checkpoints_hold_the_weights_moving_average_and_resume_exactly(store, t
     assert sa["train"]["preset"]["ema"] == 0.5
 
 
+def test_the_moving_average_keeps_frozen_weights_exact(store, tmp_path):
+    ckpt = train(store, "nvspolicy", "smoke", seed=0, out=tmp_path, language=FakeLanguage(), progress=False,
+                 preset_overrides={**FAST, "vae_steps": 3, "ema": 0.9}, model_overrides=SMALL)
+    payload = load_checkpoint(ckpt)
+    saved, raw = payload["state_dict"], payload["train"]["raw_weights"]
+    vae = [k for k in saved if k.startswith("vae.")]
+    assert vae and all(torch.equal(saved[k], raw[k]) for k in vae)  # the VAE the latents were encoded with
+    assert not torch.equal(saved["head.proj.weight"], raw["head.proj.weight"])  # the policy is averaged
+
+
 def test_checkpoint_errors(tmp_path):
     model = make_model("gcbc")
     path = save_checkpoint(tmp_path / "m.pt", model, "gcbc", {"x": [1.0]})

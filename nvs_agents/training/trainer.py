@@ -194,6 +194,8 @@ class _Run:
         if self.ema is not None and start == 0:  # each stage averages its own steps (a frozen part stays exact)
             self.ema = {k: v.detach().clone() for k, v in self.model.state_dict().items() if v.is_floating_point()}
         groups = param_groups(module)
+        trained = {id(q) for g in groups for q in g}
+        self._averaged = {k for k, q in self.model.named_parameters() if id(q) in trained}
         opt = torch.optim.AdamW([q for g in groups for q in g], lr=lr, weight_decay=p.weight_decay)
         saved = self.state.get("optimizer")
         if saved and saved["stage"] == name:
@@ -228,12 +230,15 @@ class _Run:
 
     @torch.no_grad()
     def _update_ema(self, step: int) -> None:
-        """One step of the average; its decay warms up as (1 + step) / (10 + step) until it reaches the
+        """One step of the average of the stage's trained weights (the rest, frozen parts and buffers,
+        are copied exactly); its decay warms up as (1 + step) / (10 + step) until it reaches the
         preset's, so that a short run's average is not dominated by its first weights."""
         d = min(self.preset.ema, (1 + step) / (10 + step))
         for k, v in self.model.state_dict().items():
-            if k in self.ema:
+            if k in self._averaged:
                 self.ema[k].mul_(d).add_(v.detach(), alpha=1.0 - d)
+            elif k in self.ema:
+                self.ema[k].copy_(v.detach())
 
 
 class _Loss(torch.nn.Module):
