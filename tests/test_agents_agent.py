@@ -125,7 +125,8 @@ def _streams(env, n_streams=3, steps=18):
     return streams
 
 
-@pytest.mark.parametrize("variant,overrides", [("nvspolicy", {"ffn": 256}), ("gcbc", {}),
+@pytest.mark.parametrize("variant,overrides", [("nvspolicy", {"ffn": 256}), ("nvspolicy", {"ffn": 256, "chunk": 4}),
+                                               ("gcbc", {}),
                                                ("hulc", {"replan_every": 5, "window": 8}), ("state", {})])
 def test_batched_agent_matches_one_agent_per_env(env, variant, overrides):
     torch.manual_seed(0)

@@ -88,6 +88,53 @@ def test_nvspolicy_uses_the_paper_sizes_and_ablation_switches():
         make_model("mcil")
 
 
+def test_ensembled_chunks_weigh_recent_predictions_most():
+    from nvs_agents.models.heads import ensemble_chunks
+
+    memory: dict = {}
+    first = torch.tensor([[0.2] * 6 + [0.9], [0.4] * 6 + [0.9], [0.6] * 6 + [0.9]])
+    np.testing.assert_allclose(ensemble_chunks(memory, first, 0.5), [0.2] * 6 + [1.0])
+    second = torch.tensor([[-0.4] * 6 + [0.1], [5.0] * 6 + [0.1], [0.0] * 6 + [0.1]])
+    w_old, w_new = np.exp(-0.5), 1.0  # the prediction of one step ago, and this step's
+    arm = (0.4 * w_old - 0.4 * w_new) / (w_old + w_new)
+    grip = (0.9 * w_old + 0.1 * w_new) / (w_old + w_new)  # P(open) < 0.5: closed
+    np.testing.assert_allclose(ensemble_chunks(memory, second, 0.5), [arm] * 6 + [1.0 if grip > 0.5 else -1.0],
+                               rtol=1e-6)
+    assert grip < 0.5
+    third = torch.tensor([[0.0] * 6 + [1.0]] * 3)
+    got = ensemble_chunks(memory, third, 0.5)  # predictions for step 2 from steps 0, 1, 2; the arm clamped
+    w = np.exp(-0.5 * np.array([2.0, 1.0, 0.0]))
+    assert (0.6 * w[0] + 5.0 * w[1]) / w.sum() > 1.0
+    np.testing.assert_allclose(got, [1.0] * 7)
+
+
+def test_chunked_nvspolicy_imitates_each_step_s_next_actions():
+    torch.manual_seed(0)
+    model = make_model("nvspolicy", ffn=256, window=6, chunk=3)
+    batch = _batch(model, length=6)
+    g = torch.Generator().manual_seed(5)
+    batch["action_chunks"] = torch.rand(2, 6, 3, 7, generator=g) * 2 - 1
+    batch["chunk_mask"] = torch.ones(2, 6, 3, dtype=torch.bool)
+    batch["chunk_mask"][1, -1, 1:] = False  # past the annotation's end
+    model.eval()  # no dropout: the loss is a function of the batch
+
+    def action_loss(b):
+        with torch.no_grad():
+            return float(model.loss(b, torch.Generator().manual_seed(0))["action"])
+
+    base = action_loss(batch)
+    masked = {**batch, "action_chunks": batch["action_chunks"].clone()}
+    masked["action_chunks"][1, -1, 2] = -masked["action_chunks"][1, -1, 2]
+    assert action_loss(masked) == base
+    valid = {**batch, "action_chunks": batch["action_chunks"].clone()}
+    valid["action_chunks"][1, 2, 2] = -valid["action_chunks"][1, 2, 2]
+    assert action_loss(valid) != base
+    frames = {**batch, "actions": -batch["actions"]}  # the per-step labels are the chunks' first entries only
+    assert action_loss(frames) == base
+    with pytest.raises(ValueError, match="chunk"):
+        make_model("nvspolicy", chunk=0)
+
+
 def test_selector_is_causal():
     """A step's skill logits and action must not depend on later frames."""
     torch.manual_seed(0)

@@ -96,6 +96,26 @@ def test_windows_carry_clean_labels_step_inputs_and_resampled_phrasings(store):
         WindowDataset(store, (), {}, 8, FakeLanguage().encode, label="noisy")
 
 
+def test_windows_carry_the_next_actions_of_each_frame_within_its_annotation():
+    store = _ArrayStore()  # its images hold their frame's index
+    data = WindowDataset(store, ("rgb_static",), {"rgb_static": 4}, 3, FakeLanguage().encode, progress=False,
+                         action_chunk=4)
+    batch = data.sample(np.random.default_rng(2), 64)
+    assert batch["action_chunks"].shape == (64, 3, 4, 7) and batch["chunk_mask"].shape == (64, 3, 4)
+    actions = store.arrays["rel_actions"]
+    stop_of = {int(a.start): int(a.stop) for a in store.annotations}
+    for w in range(64):
+        first = int(batch["rgb_static"][w, 0, 0, 0, 0])
+        stop = stop_of[first - int(batch["t"][w, 0])]  # the window's annotation
+        for i in range(3):
+            for k in range(4):
+                frame = first + i + k
+                assert batch["chunk_mask"][w, i, k] == (frame < stop)
+                if frame < stop:
+                    np.testing.assert_array_equal(batch["action_chunks"][w, i, k], actions[frame])
+    assert not batch["chunk_mask"].all()
+
+
 class _ArrayStore:
     """Three 20-frame episodes (D, D, A) whose images encode their frame index, partly annotated."""
 

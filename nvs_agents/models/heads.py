@@ -9,12 +9,14 @@ mode is a deterministic action for evaluation.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 ARM_DIMS = 6
+ENSEMBLE_DECAY = 0.1  # temporal ensembling: a prediction made k steps ago weighs exp(-ENSEMBLE_DECAY * k)
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,30 @@ class ActionHead(nn.Module):
         arm = params["means"].gather(-1, best).squeeze(-1)
         grip = torch.where(params["gripper"].argmax(-1) == 1, 1.0, -1.0).unsqueeze(-1)
         return torch.cat([arm, grip.to(arm.dtype)], dim=-1)
+
+
+def chunk_actions(params: dict[str, torch.Tensor]) -> torch.Tensor:
+    """Mixture parameters (..., n, ...) of n future steps -> (..., n, 7): each step's mode of the arm
+    and the gripper as P(open), what :func:`ensemble_chunks` averages."""
+    return torch.cat([ActionHead.mode(params)[..., :ARM_DIMS], torch.softmax(params["gripper"], -1)[..., 1:]], -1)
+
+
+def ensemble_chunks(memory: dict[str, Any], chunk: torch.Tensor, decay: float = ENSEMBLE_DECAY) -> torch.Tensor:
+    """This step's action (7,) from ``chunk`` (n, 7), the actions predicted now for this and the next
+    n - 1 steps (gripper as P(open)), and the chunks earlier steps predicted (kept in ``memory``,
+    which starts empty with each instruction): temporal ensembling as in ACT, but with the newer
+    predictions weighing more, the mean of every prediction made for this step weighted by
+    exp(-decay * its age); the arm clamped to [-1, 1], the gripper +-1."""
+    t = memory.get("chunk_step", 0)
+    chunks = memory.setdefault("chunks", [])
+    chunks.append((t, chunk))
+    del chunks[:-len(chunk)]
+    preds = torch.stack([c[t - t0] for t0, c in chunks if t - t0 < len(c)])
+    ages = torch.arange(len(preds), dtype=preds.dtype, device=preds.device).flip(0)
+    weights = torch.exp(-decay * ages)
+    mean = (preds * weights[:, None]).sum(0) / weights.sum()
+    memory["chunk_step"] = t + 1
+    return torch.cat([mean[:ARM_DIMS].clamp(-1.0, 1.0), torch.where(mean[ARM_DIMS:] > 0.5, 1.0, -1.0)])
 
 
 def gaussian_kl(mu_q: torch.Tensor, logvar_q: torch.Tensor, mu_p: torch.Tensor | None = None,

@@ -43,7 +43,9 @@ from torch import nn
 
 from nvs_agents.models.base import PolicyModel, transformer_stack
 from nvs_agents.models.encoders import ConvEncoder, ConvEncoderConfig
-from nvs_agents.models.heads import ActionHead, MixtureConfig, causal_mask, gaussian_kl, masked_mean
+from nvs_agents.models.heads import (
+    ENSEMBLE_DECAY, ActionHead, MixtureConfig, causal_mask, chunk_actions, ensemble_chunks, gaussian_kl, masked_mean,
+)
 from nvs_agents.models.step_inputs import StepInputFields
 from nvs_agents.models.vae import CycleVAE, VAEConfig, split_posterior
 
@@ -73,6 +75,8 @@ class NVSPolicyConfig(StepInputFields):
     ffn: int = 2048
     dropout: float = 0.1
     mixture: MixtureConfig = field(default_factory=MixtureConfig)
+    chunk: int = 1  # actions each step predicts (this and the next chunk - 1), temporally ensembled when acting
+    ensemble_decay: float = ENSEMBLE_DECAY
     gamma1: float = 0.2
     gamma2: float = 0.01
     student_hidden: int = 256
@@ -83,6 +87,8 @@ class NVSPolicyConfig(StepInputFields):
             raise ValueError(f"unknown novel_source {self.novel_source!r}; valid: {', '.join(NOVEL_SOURCES)}")
         if not isinstance(self.novel_backend, str) or not self.novel_backend:
             raise ValueError(f"novel_backend must be a backend name, got {self.novel_backend!r}")
+        if self.chunk < 1:
+            raise ValueError(f"chunk must be >= 1, got {self.chunk}")
         if self.window < 1 or self.d_model % self.heads or self.selector_dim % self.heads:
             raise ValueError(f"window must be >= 1 and heads must divide d_model and selector_dim: {self}")
         if not self.disentangled and self.plain.image_size != self.vae.image_size:
@@ -119,6 +125,8 @@ class NVSPolicy(PolicyModel):
         self.estimator_pos = nn.Parameter(torch.zeros(c.window, c.d_model))
         self.estimator = transformer_stack(c.d_model, c.heads, c.layers, c.ffn, c.dropout)
         self.estimator_norm = nn.LayerNorm(c.d_model)
+        if c.chunk > 1:  # one feature per future step, each read by the shared mixture head
+            self.chunk_proj = nn.Linear(c.d_model, c.chunk * c.d_model)
         self.head = ActionHead(c.d_model, c.mixture)
         if c.novel_source == "student":
             out = 2 * s_dim if c.disentangled else s_dim
@@ -186,7 +194,7 @@ class NVSPolicy(PolicyModel):
         return out, None
 
     def _heads(self, feats: torch.Tensor, lang: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """Features (B, L, F) -> skill logits (B, L, 3) and action parameters, causally."""
+        """Features (B, L, F) -> skill logits (B, L, 3) and action parameters (B, L, chunk, ...), causally."""
         s, r = self.s_dim, self.r_dim
         s_st, r_st, s_wr, r_wr, s_syn, steps = torch.split(feats, [s, r, s, r, s, self.step_inputs.dim], dim=-1)
         length = feats.shape[1]
@@ -200,6 +208,7 @@ class NVSPolicy(PolicyModel):
         y = self.estimator_in(torch.cat([skill, r_st, r_wr, steps], -1)) + self.estimator_lang(lang)[:, None] \
             + self.estimator_pos[:length]
         h = self.estimator_norm(self.estimator(y, mask=mask, is_causal=True))
+        h = self.chunk_proj(h).unflatten(-1, (self.config.chunk, -1)) if self.config.chunk > 1 else h[..., None, :]
         return logits, self.head(h)
 
     # ------------------------------------------------------------------ training
@@ -225,8 +234,12 @@ class NVSPolicy(PolicyModel):
                 out["distill"] = masked_mean(distill, key_mask)
         feats = self._with_step_inputs(torch.cat([s_st, r_st, s_wr, r_wr, s_syn], dim=-1), batch)
         logits, params = self._heads(feats, batch["lang"])
-        arm, grip = self.head.nll(params, batch["actions"])
-        out["action"] = masked_mean(arm + grip, mask)
+        if c.chunk > 1:  # each step's next chunk actions, masked past the annotation's end
+            targets, valid = batch["action_chunks"], batch["chunk_mask"] & mask[..., None]
+        else:
+            targets, valid = batch["actions"][..., None, :], mask[..., None]
+        arm, grip = self.head.nll(params, targets)
+        out["action"] = masked_mean(arm + grip, valid)
         out["skill_ce"] = masked_mean(F.cross_entropy(logits.transpose(1, 2), batch["skill"], reduction="none"), mask)
         logq = logits.log_softmax(-1)
         out["skill_kl"] = masked_mean((logq.exp() * logq).sum(-1) + torch.log(torch.tensor(float(c.n_skills))), mask)
@@ -256,7 +269,9 @@ class NVSPolicy(PolicyModel):
 
     def act_batch(self, history: torch.Tensor, lang: torch.Tensor, memories: list[dict[str, Any]]) -> torch.Tensor:
         _, params = self._heads(history[:, -self.config.window:], lang)
-        return self.head.mode({k: v[:, -1] for k, v in params.items()})
+        chunks = chunk_actions({k: v[:, -1] for k, v in params.items()})  # (B, chunk, 7)
+        return torch.stack([ensemble_chunks(m, chunk, self.config.ensemble_decay)
+                            for m, chunk in zip(memories, chunks)])
 
     def skill_probs(self, history: torch.Tensor, lang: torch.Tensor) -> torch.Tensor:
         """The selector's distribution over the meta-skills at the last step of a history: (3,)."""

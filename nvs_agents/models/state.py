@@ -22,7 +22,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from nvs_agents.models.base import PolicyModel
-from nvs_agents.models.heads import ARM_DIMS, ActionHead, MixtureConfig, masked_mean
+from nvs_agents.models.heads import (
+    ARM_DIMS, ENSEMBLE_DECAY, ActionHead, MixtureConfig, chunk_actions, ensemble_chunks, masked_mean,
+)
 from nvs_envs import EP_LEN
 from nvs_envs.control import ControlConfig
 from nvs_envs.rotations import wrap_angle
@@ -86,7 +88,7 @@ class StatePolicyConfig:
     chunk: int = 10  # future actions predicted per step
     label: str = "clean"  # train on the expert's clean actions ("clean", DART) or the executed ones
     resample_phrasing: bool = True  # each sample's instruction drawn from all its task's training paraphrases
-    ensemble_decay: float = 0.1  # temporal ensembling weight exp(-decay * age) of older chunks' predictions
+    ensemble_decay: float = ENSEMBLE_DECAY  # temporal ensembling weight exp(-decay * age) of older predictions
     previous_action: bool = True  # read the action sent at the previous step (zeros at an instruction's first)
     command_lag: bool = True  # read how far the hand trails the actions sent since the instruction
     relative_blocks: bool = False  # also read each block's offset and yaw from the hand (see block_features)
@@ -179,9 +181,7 @@ class StatePolicy(PolicyModel):
         if self.config.head == "l1":
             arm, grip = self._predict(inputs, lang)
             return torch.cat([arm, torch.sigmoid(grip)[..., None]], dim=-1)
-        params = self._mixture(inputs, lang)
-        mode = ActionHead.mode(params)
-        return torch.cat([mode[..., :ARM_DIMS], torch.softmax(params["gripper"], -1)[..., 1:]], dim=-1)
+        return chunk_actions(self._mixture(inputs, lang))
 
     def loss(self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None
              ) -> dict[str, torch.Tensor]:
@@ -223,14 +223,7 @@ class StatePolicy(PolicyModel):
         predicted = self.predict_chunk(inputs, lang)  # (B, chunk, 7): gripper as P(open)
         actions = []
         for m, t, chunk in zip(memories, steps, predicted):
-            chunks = m.setdefault("chunks", [])
-            chunks.append((t, chunk))
-            del chunks[:-self.config.chunk]
-            preds = [c[t - t0] for t0, c in chunks if t - t0 < len(c)]
-            weights = torch.exp(-self.config.ensemble_decay * torch.arange(len(preds), dtype=torch.float32,
-                                                                            device=dev).flip(0))
-            mean = (torch.stack(preds) * weights[:, None]).sum(0) / weights.sum()
-            action = torch.cat([mean[:ARM_DIMS].clamp(-1.0, 1.0), torch.where(mean[ARM_DIMS:] > 0.5, 1.0, -1.0)])
+            action = ensemble_chunks(m, chunk, self.config.ensemble_decay)
             m["t"], m["prev"] = t + 1, action[None]
             m["commanded"] = m.get("commanded", np.zeros(6, np.float32)) + action[:ARM_DIMS].cpu().numpy()
             actions.append(action)

@@ -95,12 +95,15 @@ class WindowDataset:
             ``executed`` (the ones sent, which the step inputs always are).
         resample_phrasing: draw each window's instruction from all of its task's training
             paraphrases instead of the annotation's own.
+        action_chunk: with n > 1, batches also hold each frame's labels of its next n steps
+            (``action_chunks`` (B, L, n, 7), ``chunk_mask`` (B, L, n): within the annotation).
     """
 
     def __init__(self, store: Store, frame_keys: Sequence[str], sizes: dict[str, int], window: int,
                  lang_embed: Any, stats: Stats | None = None, skills: SkillLabelConfig = SkillLabelConfig(),
                  chunk: int = 512, progress: bool = True, scenes: Sequence[str] | None = None,
-                 defer_images: bool = False, label: str = "executed", resample_phrasing: bool = False) -> None:
+                 defer_images: bool = False, label: str = "executed", resample_phrasing: bool = False,
+                 action_chunk: int = 1) -> None:
         if label not in LABELS:
             raise ValueError(f"unknown label {label!r}; valid: {', '.join(LABELS)}")
         if label == "clean" and "clean_actions" not in store.keys:
@@ -115,14 +118,14 @@ class WindowDataset:
             hint = " (collect with the novel-view wrapper on, or train nvspolicy_no_ns)" if "rgb_novel" in missing \
                 else ""
             raise ValueError(f"the dataset has no {missing}{hint}; it has {list(store.keys)}")
-        if window < 1:
-            raise ValueError(f"window must be >= 1, got {window}")
+        if window < 1 or action_chunk < 1:
+            raise ValueError(f"window and action_chunk must be >= 1, got {window} and {action_chunk}")
         stored = getattr(store, "image_size", None)
         small = {k: sizes[k] for k in frame_keys if stored is not None and sizes[k] > stored}
         if small:
             raise ValueError(f"the dataset stores its images at {stored} x {stored}, smaller than the model's inputs "
                              f"{small}: render it again at that size (nvs-collect render --image-size)")
-        self.window = window
+        self.window, self.action_chunk = window, action_chunk
         n = int(store.n_frames)
         executed = store.read("rel_actions", 0, n).astype(np.float32)
         actions = store.read("clean_actions", 0, n).astype(np.float32) if label == "clean" else executed
@@ -214,6 +217,10 @@ class WindowDataset:
                              for t in self.task_of[which]])
         batch.update(actions=self.actions[idx], skill=self.skill[idx], keyframe=self.keyframe[idx], mask=mask,
                      lang=lang, **self.step_inputs(idx, start))
+        if self.action_chunk > 1:
+            ahead = steps[..., None] + np.arange(self.action_chunk)
+            batch["action_chunks"] = self.actions[np.minimum(ahead, stop[:, None, None] - 1)]
+            batch["chunk_mask"] = ahead < stop[:, None, None]
         return batch
 
     def step_inputs(self, idx: np.ndarray, start: np.ndarray) -> dict[str, np.ndarray]:

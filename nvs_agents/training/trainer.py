@@ -433,7 +433,8 @@ def _train(data: str | Path | Store, variant: str, p: Preset, seed: int, out: Pa
         data_set = WindowDataset(store, model.frame_keys(), model.image_sizes(), model.context, language.encode,
                                  stats, progress=progress, scenes=scenes, defer_images=model.uses_latents,
                                  label=getattr(c, "label", "executed"),
-                                 resample_phrasing=getattr(c, "resample_phrasing", False))
+                                 resample_phrasing=getattr(c, "resample_phrasing", False),
+                                 action_chunk=getattr(c, "chunk", 1))
         if payload is None and model.step_input_keys():
             model.fit_step_inputs(data_set.all_step_inputs())
     metadata = {"data": str(data) if isinstance(data, (str, Path)) else repr(data), "n_frames": data_set.n_frames,
