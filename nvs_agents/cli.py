@@ -49,6 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ema", type=float, default=None, metavar="DECAY",
                    help="checkpoints hold the weights' exponential moving average with this decay per step "
                         "(e.g. 0.999; default: the preset's, 0: the raw weights)")
+    p.add_argument("--snapshot-every", type=int, default=None, metavar="STEPS",
+                   help="also keep an agent every STEPS steps in <out>/snapshots (e.g. for a learning curve)")
     p.add_argument("--novel-angle", type=_angle, default=None,
                    help="NVSPolicy: the novel-view angle setting of the data ('adaptive' or degrees); "
                         "default: read from the dataset's collection config")
@@ -97,8 +99,8 @@ def config_fields(model: str, items: list[str]) -> dict[str, Any]:
 
 
 def _preset_overrides(args: argparse.Namespace) -> dict[str, Any] | None:
-    """The preset fields that the command line sets (--steps, --ema)."""
-    given = {"steps": args.steps, "ema": args.ema}
+    """The preset fields that the command line sets (--steps, --ema, --snapshot-every)."""
+    given = {"steps": args.steps, "ema": args.ema, "snapshot_every": args.snapshot_every}
     return {k: v for k, v in given.items() if v is not None} or None
 
 

@@ -291,6 +291,21 @@ def test_the_moving_average_keeps_frozen_weights_exact(store, tmp_path):
     assert not torch.equal(saved["head.proj.weight"], raw["head.proj.weight"])  # the policy is averaged
 
 
+def test_snapshots_keep_an_agent_of_every_period(store, tmp_path):
+    ckpt = train(store, "gcbc", "smoke", seed=3, out=tmp_path, language=FakeLanguage(), progress=False,
+                 preset_overrides={**FAST, "snapshot_every": 5, "ckpt_every": 100})
+    snaps = sorted((tmp_path / "snapshots").iterdir())
+    assert [p.name for p in snaps] == ["policy_000005.pt", "policy_000010.pt"]
+    five, ten, last = (load_checkpoint(p) for p in (*snaps, ckpt))
+    assert five["train"]["steps"] == {"policy": 5} and "optimizer" not in five["train"]
+    key = "head.proj.weight"
+    assert not torch.equal(five["state_dict"][key], ten["state_dict"][key])
+    assert not torch.equal(ten["state_dict"][key], last["state_dict"][key])  # 12 steps in all
+    build_model(ten)
+    with pytest.raises(ValueError, match="invalid preset"):
+        get_preset("smoke", snapshot_every=-1)
+
+
 def test_checkpoint_errors(tmp_path):
     model = make_model("gcbc")
     path = save_checkpoint(tmp_path / "m.pt", model, "gcbc", {"x": [1.0]})

@@ -36,13 +36,14 @@ import torch
 from tqdm.auto import tqdm
 
 from nvs_agents.models import VARIANTS, PolicyModel, make_model
-from nvs_agents.training.checkpoint import build_model, load_checkpoint, save_checkpoint
+from nvs_agents.training.checkpoint import build_model, load_checkpoint, save_checkpoint, slim_checkpoint
 from nvs_agents.training.data import Stats, Store, WindowDataset, open_store, to_torch
 from nvs_agents.training.distributed import Distributed, from_env
 from nvs_agents.training.pairs import collect_view_pairs, distorted_batch
 from nvs_agents.training.state_data import StateDataset
 
 CHECKPOINT = "checkpoint.pt"
+SNAPSHOTS = "snapshots"  # the run folder's agents of earlier steps (Preset.snapshot_every)
 LATENTS = "latents"  # the run folder's cache of encoded posteriors
 
 
@@ -66,11 +67,12 @@ class Preset:
     ckpt_every: int = 1000
     ema: float = 0.0  # decay per step of the weights' moving average that checkpoints hold (0: the raw weights);
     # it warms up as (1 + step) / (10 + step) until it reaches this
+    snapshot_every: int = 0  # also keep <out>/snapshots/<stage>_<step>.pt every this many steps (0: none)
 
     def __post_init__(self) -> None:
         sizes = (self.steps, self.batch_size, self.image_batch_size, self.state_batch_size, self.vae_batch,
                  self.log_every, self.ckpt_every)
-        if min(sizes) < 1 or self.vae_steps < 0 or not 0 <= self.ema < 1:
+        if min(sizes) < 1 or self.vae_steps < 0 or self.snapshot_every < 0 or not 0 <= self.ema < 1:
             raise ValueError(f"invalid preset {self}")
 
 
@@ -222,10 +224,13 @@ class _Run:
                 self.state["history"].append(row)
                 bar.set_postfix(loss=f"{row['loss']:.3f}")
                 acc.clear()
-            if done % p.ckpt_every == 0 or done == steps:
+            snapshot = p.snapshot_every > 0 and done % p.snapshot_every == 0
+            if done % p.ckpt_every == 0 or done == steps or snapshot:
                 self.state["steps"][name] = done
                 self.state["optimizer"] = {"stage": name, "state": opt.state_dict()}
                 self.save()
+                if snapshot and self.dist.main:  # an agent of this step, e.g. for a learning curve
+                    slim_checkpoint(self.out / CHECKPOINT, self.out / SNAPSHOTS / f"{name}_{done:06d}.pt")
 
 
     @torch.no_grad()
