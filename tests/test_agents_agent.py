@@ -125,9 +125,13 @@ def _streams(env, n_streams=3, steps=18):
     return streams
 
 
-@pytest.mark.parametrize("variant,overrides", [("nvspolicy", {"ffn": 256}), ("nvspolicy", {"ffn": 256, "chunk": 4}),
-                                               ("gcbc", {}),
-                                               ("hulc", {"replan_every": 5, "window": 8}), ("state", {})])
+STEPS_ON = {"previous_action": True, "command_lag": True}  # the agent tracks what it sent
+
+
+@pytest.mark.parametrize("variant,overrides", [("nvspolicy", {"ffn": 256}),
+                                               ("nvspolicy", {"ffn": 256, "chunk": 4, **STEPS_ON}),
+                                               ("gcbc", {}), ("hulc", {"replan_every": 5, "window": 8}),
+                                               ("state", {})])
 def test_batched_agent_matches_one_agent_per_env(env, variant, overrides):
     torch.manual_seed(0)
     model = make_model(variant, **overrides)

@@ -4,8 +4,9 @@ The current static and wrist images (HULC's plain encoders) and the instruction 
 through an MLP to the same logistic-mixture action head as the other models. No latent plan,
 no memory: a training window is just 15 independent frames, so a batch costs what the other
 models' batches cost. Like NVSPolicy (and unlike CALVIN's GCBC) it also reads the step inputs
-(robot_obs, the previous action, the command lag, the time since the instruction) and
-imitates the clean actions of a DART collection; each is a config switch.
+(robot_obs, the time since the instruction and, as it sees one frame at a time like the state
+policy, the previous action and the command lag) and imitates the clean actions of a DART
+collection; each is a config switch.
 """
 
 from __future__ import annotations
@@ -38,6 +39,9 @@ class GCBCConfig(StepInputFields):
     dropout: float = 0.1
     window: int = 15  # frames per training sample (each predicted on its own): the others' budget
     mixture: MixtureConfig = field(default_factory=MixtureConfig)
+    # one frame at a time, like the state policy, which gained from these (the windowed models read neither)
+    previous_action: bool = True
+    command_lag: bool = True
 
 
 class PerceptionEncoder(nn.Module):

@@ -11,10 +11,10 @@
   window does.
 
 Left out of HULC: the contrastive vision-language loss and the hierarchical feature fusion.
-Added (switches, on by default, as in NVSPolicy and GCBC): the decoder also reads the step
-inputs (robot_obs, the previous action, the command lag, the time since the instruction; the
-plan networks read the images' features only), and it imitates the clean actions of a DART
-collection.
+Added (switches, as in NVSPolicy and GCBC): the decoder also reads step inputs (by default
+robot_obs and the time since the instruction; the previous action and the command lag are off,
+as in NVSPolicy, whose window of them made it copy its own actions; the plan networks read the
+images' features only), and it imitates the clean actions of a DART collection.
 """
 
 from __future__ import annotations

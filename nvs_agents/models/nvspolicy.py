@@ -23,13 +23,15 @@ wrapper (backend ``novel_backend``: ``warp`` or ``fused``) at inference instead 
 student; ``novel_source="zeros"`` (w/o NS) feeds the encoding of an all-zero image, in
 training and at inference.
 
-Beyond the paper (switches, all on by default): the estimator also reads the step inputs of
-:mod:`~nvs_agents.models.step_inputs` (robot_obs, the previous action, the command lag and
-the time since the instruction), the policy imitates the expert's clean actions of a DART
-collection (``label``), and each window's instruction is drawn from all of its task's
-training paraphrases (``resample_phrasing``). The paper's policy reads images and language
-only; on this benchmark's demonstrations that measured far below what these inputs allow
-(docs/learning.md). The selector and the student read what the paper's do.
+Beyond the paper (switches): the estimator also reads step inputs of
+:mod:`~nvs_agents.models.step_inputs` (by default robot_obs and the time since the
+instruction; the previous action and the command lag are off, as the policy copied them and
+stood still), the policy imitates the expert's clean actions of a DART collection
+(``label``), each window's instruction is drawn from all of its task's training paraphrases
+(``resample_phrasing``), and ``chunk`` > 1 predicts each step's next actions, temporally
+ensembled when acting (off by default). The paper's policy reads images and language only
+and acts one step at a time; docs/learning.md has what each switch measured. The selector
+and the student read what the paper's do.
 """
 
 from __future__ import annotations

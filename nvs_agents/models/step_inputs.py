@@ -79,8 +79,10 @@ class StepInputFields:
     window's instruction is drawn from all of its task's training paraphrases."""
 
     proprioception: bool = True  # robot_obs, the TCP's angles as (sin, cos)
-    previous_action: bool = True  # the action sent at the step before (zeros at an instruction's first)
-    command_lag: bool = True  # how far the hand trails the actions sent since the instruction
+    # the two below are off by default: over a window of frames a policy reading them copies its own
+    # previous action and, from a standing start, never moves (docs/learning.md)
+    previous_action: bool = False  # the action sent at the step before (zeros at an instruction's first)
+    command_lag: bool = False  # how far the hand trails the actions sent since the instruction
     time_input: bool = True  # steps since the instruction, / EP_LEN
     label: str = "clean"
     resample_phrasing: bool = True
