@@ -217,6 +217,6 @@ def evaluate_tasks(config: TaskEvalConfig, out: str | Path | None = None, *, wor
     if out is not None:
         out = Path(out)
         (out / "tasks.json").write_text(json.dumps(results, indent=2) + "\n")
-        plot_tasks(results, out / "tasks.png", title=f"{config.agent} on scene {config.scene} ({config.phrasing}), "
+        plot_tasks(results, out / "tasks.png", title=f"{config.agent} on scene {config.scene} ({config.phrasing})\n"
                    f"{config.starts} starts per task: mean {100 * results['mean_rate']:.1f}%")
     return results
