@@ -136,10 +136,10 @@ def test_acting_ensembles_the_chunks_and_restarts_with_each_instruction(led_data
         action = agent.act(obs)
         assert action.shape == (7,) and np.abs(action).max() <= 1.0 and action[6] in (-1.0, 1.0)
         obs, *_ = env.step(action)
-    assert agent.memory["t"] == 12 and len(agent.memory["chunks"]) == make_model("state").config.chunk
+    assert agent.memory["chunk_step"] == 12 and len(agent.memory["chunks"]) == make_model("state").config.chunk
     agent.reset()
     agent.act(obs)
-    assert agent.memory["t"] == 1 and len(agent.memory["chunks"]) == 1
+    assert agent.memory["chunk_step"] == 1 and len(agent.memory["chunks"]) == 1
 
 
 def test_training_on_clean_labels_needs_them_in_the_dataset(tmp_path):

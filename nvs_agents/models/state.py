@@ -199,32 +199,20 @@ class StatePolicy(PolicyModel):
         grip_ce = (F.binary_cross_entropy_with_logits(grip, open_, reduction="none") * mask).sum() / mask.sum()
         return {"arm_l1": arm_l1, "gripper": grip_ce, "loss": arm_l1 + self.config.gripper_weight * grip_ce}
 
+    def step_input_keys(self) -> tuple[str, ...]:
+        return ("prev_action", "lag", "t")  # the agent tracks them since the instruction (robot_obs: an inference key)
+
     def step_features(self, frame: dict[str, torch.Tensor]) -> torch.Tensor:
-        return torch.cat([frame["robot_obs"].float(), frame["scene_obs"].float()], dim=-1)
+        """(B, in_dim) unnormalised inputs of one step's state and step inputs."""
+        return self.inputs(frame["robot_obs"], frame["scene_obs"], frame["prev_action"], frame["lag"], frame["t"])
 
     def act(self, history: torch.Tensor, lang: torch.Tensor, memory: dict[str, Any]) -> torch.Tensor:
-        """The ensembled action for the latest state; ``memory`` keeps the step count, the last
-        action and the chunks predicted so far (cleared with each instruction)."""
+        """The ensembled action for the latest step; ``memory`` keeps the chunks predicted so far
+        (cleared with each instruction)."""
         return self.act_batch(history, lang, [memory])[0]
 
     def act_batch(self, history: torch.Tensor, lang: torch.Tensor, memories: list[dict[str, Any]]) -> torch.Tensor:
         """:meth:`act` for several envs: one forward pass, each env's chunks ensembled on its own."""
-        state = history[:, -1]
-        dev = state.device
-        poses = state[:, :6].cpu().numpy()
-        lags, prevs, steps = [], [], []
-        for m, pose in zip(memories, poses):
-            start = m.setdefault("start_pose", pose.copy())
-            lags.append(command_lag(m.get("commanded", np.zeros(6, np.float32)), pose, start))
-            prevs.append(m.get("prev", torch.zeros(1, 7, device=dev)))
-            steps.append(m.get("t", 0))
-        inputs = self.inputs(state[:, :ROBOT_OBS_DIM], state[:, ROBOT_OBS_DIM:], torch.cat(prevs),
-                             torch.from_numpy(np.stack(lags)).to(dev), torch.tensor(steps, device=dev))
-        predicted = self.predict_chunk(inputs, lang)  # (B, chunk, 7): gripper as P(open)
-        actions = []
-        for m, t, chunk in zip(memories, steps, predicted):
-            action = ensemble_chunks(m, chunk, self.config.ensemble_decay)
-            m["t"], m["prev"] = t + 1, action[None]
-            m["commanded"] = m.get("commanded", np.zeros(6, np.float32)) + action[:ARM_DIMS].cpu().numpy()
-            actions.append(action)
-        return torch.stack(actions)
+        predicted = self.predict_chunk(history[:, -1], lang)  # (B, chunk, 7): gripper as P(open)
+        return torch.stack([ensemble_chunks(m, chunk, self.config.ensemble_decay)
+                            for m, chunk in zip(memories, predicted)])
