@@ -1,13 +1,18 @@
-"""The per-task protocol (nvs-eval --protocol tasks) and pretrained agent specs."""
+"""The per-task protocol (nvs-eval --protocol tasks), pretrained agent specs and the shipped checkpoints."""
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 
+import numpy as np
 import pytest
 
+from nvs_envs.envs.desk_env import DeskEnv
 from nvs_envs.evaluation import cli
-from nvs_envs.evaluation.agents import check_agent_spec, pretrained_path
+from nvs_envs.evaluation.agents import (
+    PRETRAINED_GROUP, AgentSource, check_agent_spec, default_obs_mode, pretrained_path,
+)
 from nvs_envs.evaluation.tasks_eval import TaskEvalConfig, evaluate_tasks
 
 TWO = ("turn_on_led", "open_drawer")
@@ -74,3 +79,17 @@ def test_pretrained_specs_name_what_is_installed():
     pytest.importorskip("torch")
     path = pretrained_path("pretrained:state")
     assert path.is_file() and path.stat().st_size < 25 * 2**20
+
+
+@pytest.mark.parametrize("name", sorted(ep.name for ep in importlib.metadata.entry_points(group=PRETRAINED_GROUP)))
+def test_each_shipped_checkpoint_loads_and_acts(name):
+    pytest.importorskip("torch")
+    spec = f"pretrained:{name}"
+    assert pretrained_path(spec).stat().st_size < 25 * 2**20
+    env = DeskEnv(scene="D", obs_mode=default_obs_mode(spec))
+    obs, _ = env.reset(seed=0, options={"task": "open_drawer"})
+    agent = AgentSource(spec, env).for_chain(0)
+    agent.reset()
+    action = agent.act(obs)
+    assert action.shape == (7,) and np.isfinite(action).all()
+    env.close()
