@@ -73,6 +73,20 @@ def test_every_variant_trains_and_acts(variant):
     assert action.shape == (7,) and float(action.abs().max()) <= 1.0 and abs(float(action[6])) == 1.0
 
 
+@pytest.mark.parametrize("semantic", [False, True])
+def test_nvspolicy_estimator_reads_the_semantic_features_only_when_switched_on(semantic):
+    torch.manual_seed(0)
+    model = make_model("nvspolicy", ffn=256, window=6, estimator_semantic=semantic).eval()
+    with torch.no_grad():  # a constant selector: s can reach the actions only through the estimator
+        model.selector_out[1].weight.zero_()
+    batch = _batch(model, length=6)
+    moved = {**batch, "lat_static": batch["lat_static"].clone()}
+    moved["lat_static"][..., :model.s_dim] += 1.0  # the posterior means of s come first
+    with torch.no_grad():
+        before, after = model.loss(batch)["action"], model.loss(moved)["action"]
+    assert (before != after) == semantic
+
+
 def test_nvspolicy_uses_the_paper_sizes_and_ablation_switches():
     full = make_model("nvspolicy")
     assert full.config.window == 15 and full.config.gamma1 == 0.2 and full.config.gamma2 == 0.01

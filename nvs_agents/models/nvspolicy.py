@@ -28,8 +28,9 @@ Beyond the paper (switches): the estimator also reads step inputs of
 instruction; the previous action and the command lag are off, as the policy copied them and
 stood still), the policy imitates the expert's clean actions of a DART collection
 (``label``), each window's instruction is drawn from all of its task's training paraphrases
-(``resample_phrasing``), and ``chunk`` > 1 predicts each step's next actions, temporally
-ensembled when acting (off by default). The paper's policy reads images and language only
+(``resample_phrasing``), ``chunk`` > 1 predicts each step's next actions, temporally
+ensembled when acting, and ``estimator_semantic`` lets the estimator read the real views' s
+too (both off by default). The paper's policy reads images and language only
 and acts one step at a time; docs/learning.md has what each switch measured. The selector
 and the student read what the paper's do.
 """
@@ -82,6 +83,7 @@ class NVSPolicyConfig(StepInputFields):
     gamma1: float = 0.2
     gamma2: float = 0.01
     student_hidden: int = 256
+    estimator_semantic: bool = False  # the estimator also reads the real views' s (the paper's reads r only)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -122,7 +124,8 @@ class NVSPolicy(PolicyModel):
         self.selector = transformer_stack(c.selector_dim, c.heads, c.selector_layers, 4 * c.selector_dim, c.dropout)
         self.selector_out = nn.Sequential(nn.LayerNorm(c.selector_dim), nn.Linear(c.selector_dim, c.n_skills))
         self.step_inputs = c.step_inputs()
-        self.estimator_in = nn.Linear(c.n_skills + 2 * r_dim + self.step_inputs.dim, c.d_model)
+        self.estimator_in = nn.Linear(c.n_skills + 2 * r_dim + 2 * s_dim * c.estimator_semantic + self.step_inputs.dim,
+                                      c.d_model)
         self.estimator_lang = nn.Linear(c.lang_dim, c.d_model)
         self.estimator_pos = nn.Parameter(torch.zeros(c.window, c.d_model))
         self.estimator = transformer_stack(c.d_model, c.heads, c.layers, c.ffn, c.dropout)
@@ -207,8 +210,9 @@ class NVSPolicy(PolicyModel):
         q = logits.softmax(-1)
         hard = F.one_hot(q.argmax(-1), self.config.n_skills).to(q.dtype)
         skill = hard + q - q.detach()  # straight-through: the chosen skill forward, soft gradient back
-        y = self.estimator_in(torch.cat([skill, r_st, r_wr, steps], -1)) + self.estimator_lang(lang)[:, None] \
-            + self.estimator_pos[:length]
+        semantic = [s_st, s_wr] if self.config.estimator_semantic else []
+        y = self.estimator_in(torch.cat([skill, r_st, r_wr, *semantic, steps], -1)) \
+            + self.estimator_lang(lang)[:, None] + self.estimator_pos[:length]
         h = self.estimator_norm(self.estimator(y, mask=mask, is_causal=True))
         h = self.chunk_proj(h).unflatten(-1, (self.config.chunk, -1)) if self.config.chunk > 1 else h[..., None, :]
         return logits, self.head(h)
