@@ -9,3 +9,4 @@ from __future__ import annotations
 from importlib import resources
 
 STATE = resources.files(__name__) / "state_D.pt"  # StatePolicy, trained on scene D
+NVSPOLICY = resources.files(__name__) / "nvspolicy_D.pt"  # NVSPolicy, 30,000 policy steps on D_84n

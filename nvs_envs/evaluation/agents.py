@@ -16,7 +16,7 @@ Agent specs (strings, resolved inside each worker by :class:`AgentSource`):
 ``"expert"`` (the scripted expert, :class:`nvs_envs.experts.ExpertAgent`), ``"random"``,
 ``"package.module:factory"`` (``factory(env, seed) -> Agent``), a checkpoint path, or
 ``"pretrained:NAME"``, a checkpoint that an installed package ships and names under the
-entry-point group ``nvs_desk.pretrained`` (``nvs-desk[agents]`` ships ``state``).
+entry-point group ``nvs_desk.pretrained`` (``nvs-desk[agents]`` ships ``state`` and ``nvspolicy``).
 
 Checkpoints are read by the checkpoint formats that installed packages name under the
 entry-point group ``nvs_desk.checkpoints``: objects with ``load(path, env) -> Agent`` and
