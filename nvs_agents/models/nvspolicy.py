@@ -240,10 +240,7 @@ class NVSPolicy(PolicyModel):
                 out["distill"] = masked_mean(distill, key_mask)
         feats = self._with_step_inputs(torch.cat([s_st, r_st, s_wr, r_wr, s_syn], dim=-1), batch)
         logits, params = self._heads(feats, batch["lang"])
-        if c.chunk > 1:  # each step's next chunk actions, masked past the annotation's end
-            targets, valid = batch["action_chunks"], batch["chunk_mask"] & mask[..., None]
-        else:
-            targets, valid = batch["actions"][..., None, :], mask[..., None]
+        targets, valid = self.action_targets(batch)
         arm, grip = self.head.nll(params, targets)
         out["action"] = masked_mean(arm + grip, valid)
         out["skill_ce"] = masked_mean(F.cross_entropy(logits.transpose(1, 2), batch["skill"], reduction="none"), mask)
@@ -253,6 +250,14 @@ class NVSPolicy(PolicyModel):
         out["loss"] = out["action"] + c.gamma1 * out["skill_ce"] + c.gamma2 * out["skill_kl"] + out.get(
             "distill", torch.zeros(()))
         return out
+
+    def action_targets(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """The labels (B, L, chunk, 7) the action NLL scores and where they count (B, L, chunk):
+        each step's next ``chunk`` actions, masked past the annotation's end."""
+        mask = batch["mask"]
+        if self.config.chunk > 1:
+            return batch["action_chunks"], batch["chunk_mask"] & mask[..., None]
+        return batch["actions"][..., None, :], mask[..., None]
 
     # ------------------------------------------------------------------ acting
     def step_features(self, frame: dict[str, torch.Tensor]) -> torch.Tensor:
