@@ -37,7 +37,9 @@ def _angle(text: str) -> float | str:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="nvs-train", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--data", required=True, help="dataset file written by nvs-collect")
+    p.add_argument("--data", required=True, nargs="+", metavar="FILE",
+                   help="dataset file written by nvs-collect; several are read as one, e.g. data that a "
+                        "later collection adds")
     p.add_argument("--model", required=True, choices=list(VARIANTS))
     p.add_argument("--preset", default="smoke", choices=list(PRESETS),
                    help="smoke: about a minute; cpu: at most about 2 h on 2 cores; full: the paper's scale")
@@ -125,7 +127,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     t0 = time.perf_counter()
     try:
-        ckpt = train(args.data, args.model, args.preset, args.seed, args.out, args.resume, device=args.device,
+        data = args.data[0] if len(args.data) == 1 else args.data
+        ckpt = train(data, args.model, args.preset, args.seed, args.out, args.resume, device=args.device,
                      preset_overrides=_preset_overrides(args), model_overrides=model_overrides,
                      scenes=args.scenes, vae_from=args.vae_from)
     except (FileExistsError, FileNotFoundError, ValueError, RuntimeError) as exc:

@@ -238,6 +238,36 @@ def test_encoded_latents_are_cached_for_resumes_and_runs_on_the_same_vae(store, 
     assert set(p.name for p in (tmp_path / "d" / "latents").iterdir()).isdisjoint(cached)
 
 
+def test_a_run_on_several_files_encodes_only_the_files_it_has_not_seen(store, tmp_path):
+    import shutil
+
+    from nvs_envs.data import ConcatDataset
+
+    later, later_path = make_store(tmp_path / "later.h5", n_episodes=1, length=30, seed=4)
+    fast = {**FAST, "vae_steps": 3, "steps": 6}
+    kw = {"language": FakeLanguage(), "progress": False, "model_overrides": SMALL, "preset_overrides": fast}
+    teacher = train(store, "nvspolicy", "smoke", seed=0, out=tmp_path / "a", **kw)
+    seen, new = _CountingStore(store), _CountingStore(later)
+    both = train(ConcatDataset([seen, new]), "nvspolicy", "smoke", seed=1, out=tmp_path / "b", vae_from=teacher, **kw)
+    assert seen.image_frames == 0 and new.image_frames == 3 * later.n_frames  # the earlier file's cache is read
+    assert len(list((tmp_path / "b" / "latents").iterdir())) == 4  # the new file's 3 views + novel flags
+    assert load_checkpoint(both)["metadata"]["n_annotations"] == len(store.annotations) + len(later.annotations)
+    (tmp_path / "bare").mkdir()
+    shutil.copy(teacher, tmp_path / "bare" / "checkpoint.pt")  # the same VAE, no cache beside it
+    fresh = train(ConcatDataset([store, later]), "nvspolicy", "smoke", seed=1, out=tmp_path / "c",
+                  vae_from=tmp_path / "bare" / "checkpoint.pt", **kw)
+    for k, v in load_checkpoint(fresh)["state_dict"].items():  # cached and encoded posteriors train alike
+        torch.testing.assert_close(load_checkpoint(both)["state_dict"][k], v, rtol=0, atol=0)
+    for other in ({"novel_angle": 20}, {"novel_backend": "fused"}):  # one model learns one kind of novel view
+        mixed = ConcatDataset([store, later])
+        mixed.configs = [{"novel_angle": "adaptive"}, {"novel_angle": "adaptive", **other}]
+        with pytest.raises(ValueError, match="different novel views"):
+            train(mixed, "nvspolicy", "smoke", out=tmp_path / "d", **kw)
+    state = train([store.path, later_path], "state", "smoke", out=tmp_path / "e", language=FakeLanguage(),
+                  progress=False, preset_overrides=FAST)
+    assert load_checkpoint(state)["metadata"]["data"] == [str(store.path), str(later_path)]
+
+
 def test_deterministic_and_resumable(store, tmp_path):
     lang = FakeLanguage()
     a = train(store, "gcbc", "smoke", seed=3, out=tmp_path / "a", language=lang, progress=False,

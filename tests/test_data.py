@@ -13,7 +13,8 @@ import h5py
 import numpy as np
 import pytest
 
-from nvs_envs.data import Annotation, DatasetError, DatasetWriter, open_dataset
+from nvs_envs.data import (Annotation, ConcatDataset, DatasetError, DatasetWriter, PlayDataset, open_dataset,
+                           open_datasets)
 from nvs_envs.data.calvin import export_calvin, import_calvin
 from nvs_envs.data.cli import main as cli_main
 from nvs_envs.data.collector import CollectConfig, collect, collect_episode
@@ -111,6 +112,35 @@ def test_round_trip_and_windows(tmp_path):
         with pytest.raises(KeyError, match="unknown key"):
             ds.read("rgb_tactile", 0, 1)
         assert ds.config == {"kind": "synthetic"}
+
+
+def test_several_files_read_as_one_dataset(tmp_path):
+    write_synthetic(tmp_path / "a.h5", lens=(5, 7), depth=True, novel=True)
+    with DatasetWriter(tmp_path / "b.h5", {"kind": "later"}, novel=True) as w:
+        w.append_episode(synthetic_episode(2, 6, novel=True), [Annotation(0, 4, "turn_off_led", "press again")],
+                         scene="D", seed=12)
+    a, b = open_dataset(tmp_path / "a.h5"), open_dataset(tmp_path / "b.h5")
+    both = open_datasets([tmp_path / "a.h5", tmp_path / "b.h5"])
+    assert isinstance(both, ConcatDataset) and both.n_frames == 18 and both.n_episodes == 3
+    assert set(both.keys) == set(b.keys) and "depth_static" not in both.keys  # what every file has
+    assert [(e.index, e.start, e.stop, e.seed) for e in both.episodes] == [(0, 0, 5, 10), (1, 5, 12, 11),
+                                                                           (2, 12, 18, 12)]
+    assert both.annotations[:4] == a.annotations
+    assert both.annotations[4] == Annotation(12, 16, "turn_off_led", "press again", 2)
+    for key in both.keys:  # a window across the files' boundary, and ranges inside either file
+        whole = np.concatenate([a.read(key, 0, 12), b.read(key, 0, 6)])
+        for start, stop in ((9, 15), (0, 18), (13, 17), (2, 4), (12, 12)):
+            np.testing.assert_array_equal(both.read(key, start, stop), whole[start:stop])
+    assert both.configs == [{"kind": "synthetic"}, {"kind": "later"}] and both.members[1][1] == 12
+    with pytest.raises(IndexError):
+        both.read("robot_obs", 10, 19)
+    with pytest.raises(KeyError, match="every member"):
+        both.read("depth_static", 0, 1)
+    assert isinstance(open_datasets([tmp_path / "a.h5"]), PlayDataset)
+    with pytest.raises(ValueError, match="given twice"):
+        open_datasets([tmp_path / "a.h5", tmp_path / "." / "a.h5"])
+    with pytest.raises(DatasetError, match="no such"):
+        open_datasets([tmp_path / "a.h5", tmp_path / "missing.h5"])
 
 
 def test_writer_rejects_bad_episodes(tmp_path):

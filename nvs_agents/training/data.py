@@ -45,13 +45,14 @@ class Store(Protocol):
     def read(self, key: str, start: int, stop: int) -> np.ndarray: ...
 
 
-def open_store(path: str | Path) -> Store:
-    """The dataset at ``path`` opened read-only with the store's ``open_dataset`` (DatasetError if unreadable)."""
+def open_store(path: str | Path | Sequence[str | Path]) -> Store:
+    """The dataset at ``path`` (or the datasets at several paths, read as one) opened read-only
+    with the store's ``open_datasets`` (DatasetError if unreadable)."""
     try:
-        from nvs_envs.data.store import open_dataset
+        from nvs_envs.data.store import open_datasets
     except ImportError as exc:
         raise RuntimeError(f"the dataset store nvs_envs.data.store is not available: {exc}") from exc
-    return open_dataset(path)
+    return open_datasets([path] if isinstance(path, (str, Path)) else list(path))
 
 
 @dataclass(frozen=True)
@@ -146,8 +147,7 @@ class WindowDataset:
         self.stats = stats if stats is not None else Stats.compute(self.actions, self.robot_obs)
         self.frames: dict[str, np.ndarray] = {}
         self.keyframe = np.zeros(len(self.index), bool)
-        self._store, self._sizes, self._progress = store, dict(sizes), progress
-        self._pieces = [(a + i, min(b, a + i + chunk)) for a, b in runs for i in range(0, b - a, chunk)]
+        self._store, self._sizes, self._progress, self._chunk = store, dict(sizes), progress, chunk
         if not defer_images:
             for key in frame_keys:
                 self.load_frames(key)
@@ -172,21 +172,33 @@ class WindowDataset:
         """Read image ``key`` of every frame from the store, a chunk at a time, resized to the model's
         size, and keep it as ``name`` (default ``key``); ``transform`` maps each chunk first (e.g.
         to VAE posteriors), so that only its output is ever held for the whole data set."""
-        size, m, out, at = self._sizes[key], self.n_frames, None, 0
-        keyframe = np.zeros(m, bool)
-        for a, b in tqdm(self._pieces, desc=f"load {key}", disable=not self._progress, leave=False):
+        values, keyframe = self.read_frames(key, transform)
+        self.frames[name or key] = values
+        if key == "rgb_novel":
+            self.keyframe = keyframe
+
+    def read_frames(self, key: str, transform: Callable[[np.ndarray], np.ndarray] | None = None,
+                    rows: slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
+        """Image ``key`` of the loaded frames ``rows`` (as :meth:`load_frames` reads them, without
+        keeping them) and whether each is not all zeros (for ``rgb_novel``: a real synthesis)."""
+        frames = self.index[rows]
+        cut = np.flatnonzero(np.diff(frames) != 1) + 1  # contiguous runs of dataset frames, in chunks
+        pieces = [(int(run[i]), int(run[min(i + self._chunk, len(run)) - 1]) + 1)
+                  for run in np.split(frames, cut) if len(run) for i in range(0, len(run), self._chunk)]
+        if not pieces:
+            raise ValueError("no frames to load")
+        size, out, at = self._sizes[key], None, 0
+        keyframe = np.zeros(len(frames), bool)
+        for a, b in tqdm(pieces, desc=f"load {key}", disable=not self._progress, leave=False):
             images = resize_images(self._store.read(key, a, b), size)
             keyframe[at:at + b - a] = images.reshape(b - a, -1).max(1) > 0
             values = images if transform is None else np.asarray(transform(images))
             if out is None:
-                out = np.empty((m, *values.shape[1:]), values.dtype)
+                out = np.empty((len(frames), *values.shape[1:]), values.dtype)
             out[at:at + b - a] = values
             at += b - a
-        if out is None:
-            raise ValueError("no frames to load")
-        self.frames[name or key] = out
-        if key == "rgb_novel":
-            self.keyframe = keyframe
+        assert out is not None
+        return out, keyframe
 
     def put_frames(self, name: str, values: np.ndarray, keyframe: np.ndarray | None = None) -> None:
         """Keep ``values`` (one row per frame, e.g. posteriors :meth:`load_frames` made earlier) as

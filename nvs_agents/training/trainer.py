@@ -26,7 +26,7 @@ import json
 import os
 import tempfile
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -41,6 +41,7 @@ from nvs_agents.training.data import Stats, Store, WindowDataset, open_store, to
 from nvs_agents.training.distributed import Distributed, from_env
 from nvs_agents.training.pairs import collect_view_pairs, distorted_batch
 from nvs_agents.training.state_data import StateDataset
+from nvs_envs.data.collector import NOVEL_BACKEND
 
 CHECKPOINT = "checkpoint.pt"
 SNAPSHOTS = "snapshots"  # the run folder's agents of earlier steps (Preset.snapshot_every)
@@ -284,9 +285,21 @@ def _take_vae(model: PolicyModel, path: str | Path) -> dict[str, Any]:
     return {"steps": done, "history": rows}
 
 
-def _latent_file(model: PolicyModel, data: WindowDataset, store: Store, key: str) -> str | None:
-    """The cache file name of ``key``'s posteriors: a digest of the frozen VAE's weights, the image
-    size, the frames loaded and the dataset file (its path, size and time); None for a store without a file."""
+def _members(store: Store, data: WindowDataset) -> list[tuple[Store, slice, int]]:
+    """Each file behind ``store`` (one, or a ConcatDataset's members) that ``data`` loads frames
+    of, with the rows of ``data``'s frames it holds and its first frame in ``store``."""
+    out = []
+    for member, first in getattr(store, "members", None) or [(store, 0)]:
+        lo, hi = np.searchsorted(data.index, [first, first + int(member.n_frames)])
+        if hi > lo:
+            out.append((member, slice(int(lo), int(hi)), int(first)))
+    return out
+
+
+def _latent_file(model: PolicyModel, store: Store, frames: np.ndarray, key: str) -> str | None:
+    """The cache file name of ``key``'s posteriors of a file's ``frames``: a digest of the frozen
+    VAE's weights, the image size, the frames and the dataset file (its path, size and time);
+    None for a store without a file."""
     path = getattr(store, "path", None)
     if path is None:
         return None
@@ -296,7 +309,7 @@ def _latent_file(model: PolicyModel, data: WindowDataset, store: Store, key: str
         h.update(value.detach().cpu().contiguous().numpy().tobytes())
     stat = os.stat(path)
     h.update(f"{key}:{model.image_sizes()[key]}:{Path(path).resolve()}:{stat.st_size}:{stat.st_mtime_ns}".encode())
-    h.update(np.ascontiguousarray(data.index).tobytes())
+    h.update(np.ascontiguousarray(frames, np.int64).tobytes())
     return f"{key}-{h.hexdigest()[:20]}.npy"
 
 
@@ -304,9 +317,10 @@ def _encode_frames(model: PolicyModel, data: WindowDataset, store: Store, device
                    caches: list[Path], write: bool) -> None:
     """Read each image key of ``data`` from its store as the frozen VAE's packed posteriors (``lat_*``).
 
-    Posteriors are read from the first of ``caches`` (folders) that holds them for this VAE and
-    data, else encoded and, with ``write``, saved to ``caches[0]``, so that a resumed run or an
-    ablation on the same VAE skips the encoding."""
+    Each dataset file's posteriors are read from the first of ``caches`` (folders) that holds
+    them for this VAE and those frames, else encoded and, with ``write``, saved to
+    ``caches[0]``, so that a resumed run, an ablation on the same VAE or a run that adds a
+    dataset file skips the encoding of the files it has seen."""
     model.eval()
 
     def encode(images: np.ndarray) -> np.ndarray:
@@ -314,18 +328,27 @@ def _encode_frames(model: PolicyModel, data: WindowDataset, store: Store, device
             return model.encode_latents(torch.from_numpy(images).to(device)).cpu().numpy()
 
     for key in model.frame_keys():
-        name, file = "lat_" + key.removeprefix("rgb_"), _latent_file(model, data, store, key)
-        hit = next((d for d in caches if file and (d / file).exists()), None)
-        if hit is not None:
-            flags = hit / (file[:-4] + ".keyframe.npy")
-            data.put_frames(name, np.load(hit / file), np.load(flags) if key == "rgb_novel" else None)
-            continue
-        data.load_frames(key, transform=encode, name=name)
-        if write and file is not None:
-            caches[0].mkdir(parents=True, exist_ok=True)
+        values, flags = [], []
+        for member, rows, first in _members(store, data):
+            file = _latent_file(model, member, data.index[rows] - first, key)
+            hit = next((d for d in caches if file and (d / file).exists()), None)
+            if hit is not None:
+                assert file is not None
+                values.append(np.load(hit / file))
+                if key == "rgb_novel":
+                    flags.append(np.load(hit / (file[:-4] + ".keyframe.npy")))
+                continue
+            encoded, keyframe = data.read_frames(key, encode, rows)
+            values.append(encoded)
             if key == "rgb_novel":
-                _save_atomic(caches[0] / (file[:-4] + ".keyframe.npy"), data.keyframe)
-            _save_atomic(caches[0] / file, data.frames[name])
+                flags.append(keyframe)
+            if write and file is not None:
+                caches[0].mkdir(parents=True, exist_ok=True)
+                if key == "rgb_novel":
+                    _save_atomic(caches[0] / (file[:-4] + ".keyframe.npy"), keyframe)
+                _save_atomic(caches[0] / file, encoded)
+        data.put_frames("lat_" + key.removeprefix("rgb_"), values[0] if len(values) == 1 else np.concatenate(values),
+                        np.concatenate(flags) if key == "rgb_novel" else None)
 
 
 def _save_atomic(path: Path, values: np.ndarray) -> None:
@@ -337,20 +360,21 @@ def _save_atomic(path: Path, values: np.ndarray) -> None:
     os.replace(tmp, path)
 
 
-def _collection_config(store: Store) -> dict[str, Any]:
-    """The dataset's collection config as a dict ({} if it has none or it does not parse)."""
-    config = getattr(store, "config", None)
-    if isinstance(config, str):
-        try:
-            config = json.loads(config)
-        except json.JSONDecodeError:
-            config = None
-    return config if isinstance(config, dict) else {}
+def _collection_configs(store: Store) -> list[dict[str, Any]]:
+    """The collection config of each file behind ``store`` as a dict ({} if it has none or it does not parse)."""
+    out = []
+    for config in getattr(store, "configs", None) or [getattr(store, "config", None)]:
+        if isinstance(config, str):
+            try:
+                config = json.loads(config)
+            except json.JSONDecodeError:
+                config = None
+        out.append(config if isinstance(config, dict) else {})
+    return out
 
 
-def _novel_angle(store: Store) -> float | str:
-    """The novel-view angle setting recorded in the dataset's collection config, else ``adaptive``."""
-    config = _collection_config(store)
+def _novel_angle(config: dict[str, Any]) -> float | str:
+    """The novel-view angle setting recorded in a collection config, else ``adaptive``."""
     for key in ("novel_angle", "angle"):
         if key in config:
             return config[key]
@@ -359,19 +383,43 @@ def _novel_angle(store: Store) -> float | str:
     return "adaptive"
 
 
-def train(data: str | Path | Store, variant: str, preset: str = "smoke", seed: int = 0,
+def _novel_settings(store: Store) -> dict[str, Any]:
+    """The novel-view settings the data's files were collected with (``novel_angle``, and
+    ``novel_backend`` where recorded); ValueError when the files disagree, since one model
+    learns one setting."""
+    configs = _collection_configs(store)
+    angles = {str(_novel_angle(c)) for c in configs}
+    backends = {str(c.get("novel_backend", NOVEL_BACKEND)) for c in configs}  # the default is not recorded
+    if len(angles) > 1 or len(backends) > 1:
+        raise ValueError(f"the datasets were collected with different novel views (angles {sorted(angles)}, "
+                         f"backends {sorted(backends)}): train on files of one setting")
+    settings: dict[str, Any] = {"novel_angle": _novel_angle(configs[0])}
+    if "novel_backend" in configs[0]:
+        settings["novel_backend"] = configs[0]["novel_backend"]
+    return settings
+
+
+def _data_name(data: str | Path | Sequence[str | Path] | Store) -> str | list[str]:
+    """How a checkpoint records the data it trained on: the file, the files or the store."""
+    if isinstance(data, (str, Path)):
+        return str(data)
+    return [str(d) for d in data] if isinstance(data, (list, tuple)) else repr(data)
+
+
+def train(data: str | Path | Sequence[str | Path] | Store, variant: str, preset: str = "smoke", seed: int = 0,
           out: str | Path = "runs/train", resume: bool = False, *, language: Any = None,
           device: str | None = None, preset_overrides: dict[str, Any] | None = None,
           model_overrides: dict[str, Any] | None = None, progress: bool = True,
           scenes: list[str] | None = None, vae_from: str | Path | None = None) -> Path:
     """Train ``variant`` (a key of :data:`nvs_agents.models.VARIANTS`) on a dataset; returns the checkpoint path.
 
-    ``data`` is a dataset path or an open store; ``language`` embeds phrasings (default: the
-    shared MiniLM encoder); ``model_overrides`` change config fields of a fresh model (e.g.
-    ``novel_angle``, ``novel_backend``; by default they are read from the dataset's collection
-    config); ``scenes`` restricts training to episodes of those scenes (a resumed run keeps its own); ``vae_from``
-    is the checkpoint of a run with the same VAE config whose trained VAE a fresh run starts
-    from instead of its own VAE stage (the NVSPolicy ablations that keep the VAE share one).
+    ``data`` is a dataset path, several (read as one, in order) or an open store; ``language``
+    embeds phrasings (default: the shared MiniLM encoder); ``model_overrides`` change config
+    fields of a fresh model (e.g. ``novel_angle``, ``novel_backend``; by default they are read
+    from the dataset's collection config); ``scenes`` restricts training to episodes of those
+    scenes (a resumed run keeps its own); ``vae_from`` is the checkpoint of a run with the same
+    VAE config whose trained VAE a fresh run starts from instead of its own VAE stage (the
+    NVSPolicy ablations that keep the VAE share one).
     Started by ``torchrun``, the processes train one model data-parallel, each on its shard of
     every batch (:mod:`nvs_agents.training.distributed`); rank 0 writes the files.
     """
@@ -388,13 +436,13 @@ def train(data: str | Path | Store, variant: str, preset: str = "smoke", seed: i
         dist.close()
 
 
-def _train(data: str | Path | Store, variant: str, p: Preset, seed: int, out: Path, ckpt: Path, resume: bool,
-           language: Any, dist: Distributed, preset_overrides: dict[str, Any] | None,
+def _train(data: str | Path | Sequence[str | Path] | Store, variant: str, p: Preset, seed: int, out: Path,
+           ckpt: Path, resume: bool, language: Any, dist: Distributed, preset_overrides: dict[str, Any] | None,
            model_overrides: dict[str, Any] | None, progress: bool, scenes: list[str] | None,
            vae_from: str | Path | None) -> Path:
     """:func:`train` in one process of the run ``dist``."""
     dev = dist.device
-    store = open_store(data) if isinstance(data, (str, Path)) else data
+    store = open_store(data) if isinstance(data, (str, Path, list, tuple)) else data
     payload = None
     if ckpt.exists():
         if not resume:
@@ -411,10 +459,8 @@ def _train(data: str | Path | Store, variant: str, p: Preset, seed: int, out: Pa
         torch.manual_seed(seed)
         overrides = dict(model_overrides or {})
         if VARIANTS[variant][0].name == "nvspolicy":
-            overrides.setdefault("novel_angle", _novel_angle(store))
-            collected = _collection_config(store)
-            if "novel_backend" in collected:  # the backend that synthesized the data's novel views
-                overrides.setdefault("novel_backend", collected["novel_backend"])
+            for field, value in _novel_settings(store).items():  # the data's angle and synthesis backend
+                overrides.setdefault(field, value)
         model = make_model(variant, **overrides)
     model.to(dev)
     if vae_from is not None and payload is None:
@@ -442,7 +488,7 @@ def _train(data: str | Path | Store, variant: str, p: Preset, seed: int, out: Pa
                                  action_chunk=getattr(c, "chunk", 1))
         if payload is None and model.step_input_keys():
             model.fit_step_inputs(data_set.all_step_inputs())
-    metadata = {"data": str(data) if isinstance(data, (str, Path)) else repr(data), "n_frames": data_set.n_frames,
+    metadata = {"data": _data_name(data), "n_frames": data_set.n_frames,
                 "n_annotations": len(data_set.bounds), "scenes": list(data_set.scenes),
                 "data_versions": getattr(store, "versions", None)}
     batch = p.state_batch_size if model.uses_state else p.batch_size if model.uses_latents else p.image_batch_size

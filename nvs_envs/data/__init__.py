@@ -4,7 +4,9 @@ The store API (``open_dataset``, ``DatasetWriter``, ``Episode``, ``Annotation``,
 ``DatasetError``) is light; the collector and the CALVIN and LeRobot converters load on first use.
 """
 
-from nvs_envs.data.store import Annotation, DatasetError, Episode, PlayDataset, frame_keys, open_dataset
+from nvs_envs.data.store import (Annotation, ConcatDataset, DatasetError, Episode, PlayDataset, frame_keys,
+                                 open_dataset, open_datasets)
 from nvs_envs.data.writer import DatasetWriter
 
-__all__ = ["Annotation", "DatasetError", "DatasetWriter", "Episode", "PlayDataset", "frame_keys", "open_dataset"]
+__all__ = ["Annotation", "ConcatDataset", "DatasetError", "DatasetWriter", "Episode", "PlayDataset", "frame_keys",
+           "open_dataset", "open_datasets"]

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -313,3 +313,66 @@ class PlayDataset:
 def open_dataset(path: str | os.PathLike) -> PlayDataset:
     """Open a dataset read-only; DatasetError naming the file if it is missing, corrupt or foreign."""
     return PlayDataset(path)
+
+
+class ConcatDataset:
+    """Several datasets read as one, in the order given: frames, episodes and annotations of
+    member ``i`` follow those of member ``i - 1`` (indices shifted by the frames and episodes
+    before it), so that a model trains on data collected in several runs without copying them.
+
+    Its keys are those every member has; ``members`` pairs each member with its first frame here.
+    """
+
+    def __init__(self, datasets: Sequence[PlayDataset]) -> None:
+        if not datasets:
+            raise ValueError("ConcatDataset needs at least one dataset")
+        self.datasets = list(datasets)
+        self.keys = tuple(k for k in self.datasets[0].keys if all(k in d.keys for d in self.datasets))
+        firsts = np.cumsum([0] + [d.n_frames for d in self.datasets])
+        self.members: list[tuple[PlayDataset, int]] = list(zip(self.datasets, (int(x) for x in firsts[:-1])))
+        self.n_frames = int(firsts[-1])
+        self.episodes: list[Episode] = []
+        self.annotations: list[Annotation] = []
+        for d, first in self.members:
+            ep0 = len(self.episodes)
+            self.episodes += [Episode(ep0 + e.index, e.start + first, e.stop + first, e.scene, e.seed)
+                              for e in d.episodes]
+            self.annotations += [Annotation(a.start + first, a.stop + first, a.task, a.phrasing, ep0 + a.episode)
+                                 for a in d.annotations]
+        self.n_episodes, self.n_annotations = len(self.episodes), len(self.annotations)
+        sizes = [d.image_size for d in self.datasets]
+        self.image_size = None if None in sizes else min(s for s in sizes if s is not None)
+        self.configs = [d.config for d in self.datasets]
+        self.versions = [d.versions for d in self.datasets]
+
+    def read(self, key: str, start: int, stop: int) -> np.ndarray:
+        """Frames [start, stop) of ``key``, from whichever members hold them."""
+        if key not in self.keys:
+            raise KeyError(f"unknown key {key!r}; every member has: {', '.join(self.keys)}")
+        if not 0 <= start <= stop <= self.n_frames:
+            raise IndexError(f"frame range [{start}, {stop}) outside [0, {self.n_frames})")
+        parts = [d.read(key, max(start, first) - first, min(stop, first + d.n_frames) - first)
+                 for d, first in self.members if start < first + d.n_frames and first < stop]
+        if not parts:  # an empty range
+            return self.datasets[0].read(key, 0, 0)
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    def close(self) -> None:
+        for d in self.datasets:
+            d.close()
+
+    def __repr__(self) -> str:
+        return (f"ConcatDataset({[str(d.path) for d in self.datasets]}, {self.n_frames} frames, "
+                f"{self.n_episodes} episodes, {self.n_annotations} annotations, keys={self.keys})")
+
+
+def open_datasets(paths: Sequence[str | os.PathLike]) -> PlayDataset | ConcatDataset:
+    """One dataset opened as :func:`open_dataset` does, or several as one :class:`ConcatDataset`."""
+    if not paths:
+        raise ValueError("no dataset given")
+    if len(paths) == 1:
+        return open_dataset(paths[0])
+    resolved = [Path(p).resolve() for p in paths]
+    if len(set(resolved)) < len(resolved):
+        raise ValueError(f"a dataset is given twice: {[str(p) for p in paths]}")
+    return ConcatDataset([open_dataset(p) for p in paths])
