@@ -539,6 +539,13 @@ def test_cli_collects_resumes_and_reports_errors(tmp_path, capsys):
     assert "max |error| over the episodes: 0" in capsys.readouterr().out
 
 
+def test_info_counts_each_tasks_demos_at_an_episode_start_and_after_other_play(tmp_path, capsys):
+    write_synthetic(tmp_path / "d.h5")  # per episode: turn_on_led from its first frame, open_drawer from its second
+    cli_main(["info", str(tmp_path / "d.h5")])
+    rows = {line.split()[0]: line.split()[1:] for line in capsys.readouterr().out.splitlines()[3:]}
+    assert rows == {"open_drawer": ["2", "0", "2"], "turn_on_led": ["2", "2", "0"], "all": ["4", "2", "2"]}
+
+
 @pytest.mark.slow
 def test_expert_play_replays_exactly_in_every_scene(tmp_path):
     """Real experts, whole play episodes (grasps, stacks, drawers): replay matches bit for bit."""

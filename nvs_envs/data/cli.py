@@ -260,11 +260,16 @@ def _info(argv: Sequence[str]) -> None:
         scenes = sorted({e.scene for e in ds.episodes})
         print(ds)
         print(f"scenes {scenes}, config {ds.config}")
-        tasks: dict[str, int] = {}
-        for ann in ds.annotations:
-            tasks[ann.task] = tasks.get(ann.task, 0) + 1
-        for task, n in sorted(tasks.items()):
-            print(f"  {task:28s} {n}")
+        first_frames = {e.index: e.start for e in ds.episodes}
+        tasks: dict[str, list[int]] = {}
+        for ann in ds.annotations:  # a chain's later subtasks start where the one before ended
+            counts = tasks.setdefault(ann.task, [0, 0])
+            counts[ann.start != first_frames[ann.episode]] += 1
+        print(f"  {'task':28s} {'demos':>6s} {'at an episode start':>20s} {'after other play':>17s}")
+        for task, (fresh, later) in sorted(tasks.items()):
+            print(f"  {task:28s} {fresh + later:6d} {fresh:20d} {later:17d}")
+        fresh, later = (sum(c[i] for c in tasks.values()) for i in (0, 1))
+        print(f"  {'all':28s} {fresh + later:6d} {fresh:20d} {later:17d}")
 
 
 def main(argv: Sequence[str] | None = None) -> None:
