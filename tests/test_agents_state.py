@@ -153,3 +153,21 @@ def test_training_on_clean_labels_needs_them_in_the_dataset(tmp_path):
     ckpt = train(store, "state", "smoke", out=tmp_path / "b", language=FakeLanguage(), progress=False,
                  model_overrides={"label": "executed"})
     assert ckpt.exists()
+
+
+def test_a_shipped_policy_leads_in_before_the_expert_and_the_file_names_its_weights(tmp_path):
+    import hashlib
+
+    from nvs_envs.evaluation.agents import pretrained_path
+
+    config = CollectConfig(scenes=("D",), seed=0, tasks=("turn_on_led", "turn_off_led"), tasks_per_episode=2,
+                           images=False, lead_in="pretrained:state", lead_in_steps=30)
+    summary = collect(config, tmp_path / "rec.h5", episodes=2, progress=False)
+    with open_dataset(tmp_path / "rec.h5") as ds:
+        digest = hashlib.sha256(pretrained_path("pretrained:state").read_bytes()).hexdigest()
+        assert ds.config["lead_in"] == "pretrained:state" and ds.config["lead_in_sha256"] == digest
+        starts = [a.start - ds.episode_of(a.start).start for a in ds.annotations]
+    assert summary.successes == 4 and len(starts) <= 4 and max(starts) > 0
+    reads_images = CollectConfig(**{**config.__dict__, "lead_in": "pretrained:nvspolicy"})
+    with pytest.raises(ValueError, match="reads camera images"):
+        collect(reads_images, tmp_path / "x.h5", episodes=1, progress=False)

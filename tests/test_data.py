@@ -20,6 +20,7 @@ from nvs_envs.data.cli import main as cli_main
 from nvs_envs.data.collector import CollectConfig, collect, collect_episode
 from nvs_envs.data.replay import pack_state, replay_episode, unpack_state
 from nvs_envs.data.store import FRAME_SPECS, frame_keys
+from nvs_envs.tasks.language import train_phrasings
 
 LED_AND_DRAWER = ("turn_on_led", "turn_off_led", "open_drawer", "close_drawer")
 
@@ -266,6 +267,31 @@ def test_collect_episode_records_and_labels():
     for a in data.annotations:  # a labelled window is where the LED flipped, ending at the flip
         assert led[a.start] == float(a.task == "turn_off_led") and a.stop <= n
         assert np.all(led[a.start:a.stop] == led[a.start]) and (a.stop == n or led[a.stop] != led[a.start])
+
+
+def test_a_lead_in_agent_acts_first_and_only_the_experts_part_is_labelled(tmp_path):
+    plain = CollectConfig(**{**TINY.__dict__, "images": False, "tasks": ("turn_on_led", "turn_off_led")})
+    led = CollectConfig(**{**plain.__dict__, "lead_in": "random", "lead_in_steps": 12})
+    assert (collect_episode(plain, 2, ButtonPresser).frames["rel_actions"][:, 6] == -1.0).all()
+    data = collect_episode(led, 2, ButtonPresser)
+    grip = data.frames["rel_actions"][:, 6]
+    opened = np.flatnonzero(grip == 1.0)  # only the random agent opens the gripper; the stand-in holds it closed
+    assert 0 < len(opened) <= 12 * led.tasks_per_episode and data.annotations
+    for a in data.annotations:
+        assert (grip[a.start:a.stop] == -1.0).all() and a.phrasing in train_phrasings(a.task)
+    collect(led, tmp_path / "led.h5", episodes=1, expert_factory=ButtonPresser, progress=False)
+    with open_dataset(tmp_path / "led.h5") as ds:
+        assert ds.config["lead_in"] == "random" and ds.config["lead_in_steps"] == 12
+    other = CollectConfig(**{**led.__dict__, "lead_in": "expert"})
+    with pytest.raises(DatasetError, match="lead_in"):
+        collect(other, tmp_path / "led.h5", episodes=2, expert_factory=ButtonPresser, progress=False)
+    assert "lead_in" not in TINY.to_dict()  # files collected without one still resume
+    with pytest.raises(ValueError, match="lead_in_steps must be >= 1"):
+        CollectConfig(lead_in="random", lead_in_steps=0)
+    with pytest.raises(FileNotFoundError, match="no/such.pt"):
+        CollectConfig(lead_in="no/such.pt")
+    with pytest.raises(SystemExit, match="--lead-in-steps needs --lead-in"):
+        cli_main(["--out", str(tmp_path / "x.h5"), "--episodes", "1", "--lead-in-steps", "5"])
 
 
 @pytest.mark.parametrize("backend", ["warp", "fused"])

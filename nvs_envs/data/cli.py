@@ -3,6 +3,7 @@
     nvs-collect --scenes A,B,C,D --steps 200000 --workers 2 --out data/play.h5 --seed 0
     nvs-collect --scenes D --per-task 100 --tasks-per-episode 1 --noise 0.5 --workers 2 --out data/D.h5
     nvs-collect --scenes D --per-task 100 --noise 0.5 --state-only --workers 2 --out data/D_state.h5
+    nvs-collect --scenes D --per-task 40 --noise 0.5 --state-only --lead-in pretrained:state --out data/D_rec.h5
     nvs-collect render data/D_state.h5 data/D_84.h5 --image-size 84 --workers 2
     nvs-collect export data/play.h5 data/calvin_play/training
     nvs-collect import data/calvin_play/training data/play_again.h5
@@ -62,6 +63,11 @@ def _collect_parser() -> argparse.ArgumentParser:
                    help="expert noise level: ExpertConfig.noisy(level) (waypoint, speed and DART action noise)")
     p.add_argument("--expert", action="append", default=[], metavar="FIELD=VALUE",
                    help="set one ExpertConfig field, e.g. --expert action_noise=0.05 (repeatable)")
+    p.add_argument("--lead-in", default=None, metavar="AGENT",
+                   help="an agent (as nvs-eval --agent, e.g. pretrained:state) that acts first in each attempt "
+                   "before the expert takes over: recovery demonstrations from the states it visits")
+    p.add_argument("--lead-in-steps", type=int, default=None, metavar="N",
+                   help="the longest lead-in; each attempt draws its length from 0..N (default 120)")
     p.add_argument("--compression", choices=COMPRESSIONS, default="lzf")
     p.add_argument("--no-progress", action="store_true")
     return p
@@ -92,6 +98,12 @@ def _collect(argv: Sequence[str]) -> None:
     kwargs = {} if a.max_episode_steps is None else {"max_episode_steps": a.max_episode_steps}
     if a.novel_backend is not None:
         kwargs["novel_backend"] = a.novel_backend
+    if a.lead_in_steps is not None and a.lead_in is None:
+        raise ValueError("--lead-in-steps needs --lead-in AGENT")
+    if a.lead_in is not None:
+        kwargs["lead_in"] = a.lead_in
+    if a.lead_in_steps is not None:
+        kwargs["lead_in_steps"] = a.lead_in_steps
     config = CollectConfig(scenes=tuple(s.strip() for s in a.scenes.split(",") if s.strip()), seed=a.seed,
                            depth=a.depth, novel_view=a.novel_view, tasks_per_episode=a.tasks_per_episode,
                            tasks=None if a.tasks is None else tuple(t.strip() for t in a.tasks.split(",")),
@@ -280,7 +292,7 @@ def main(argv: Sequence[str] | None = None) -> None:
            "info": _info}[command]
     try:
         run(args)
-    except (DatasetError, ValueError, ImportError) as exc:
+    except (DatasetError, ValueError, ImportError, FileNotFoundError) as exc:
         sys.exit(f"nvs-collect {command}: error: {exc}")
 
 

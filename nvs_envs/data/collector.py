@@ -8,6 +8,12 @@ Each successful subtask's frames are labelled with its task and a random trainin
 failed attempts stay in the data as unlabelled play. The episode ends after
 ``tasks_per_episode`` attempts, at its step budget, or when no task is feasible.
 
+With ``lead_in`` (an agent spec, e.g. a trained policy), an agent given the task's phrasing
+acts first in each attempt, for a length drawn from 0..``lead_in_steps``, and the expert then
+takes over from wherever it left the desk: recovery demonstrations from the states a learner
+visits (DAgger's point, with the expert's own trajectory as the label). Only the expert's part
+is annotated; the agent's steps stay as unlabelled play.
+
 Frame t holds the observation before step t, ``rel_actions[t]`` the action sent at t (its
 gripper as +1/-1) and ``actions[t]`` the TCP pose reached after it plus the gripper (CALVIN's
 absolute convention). Everything an episode draws comes from (seed, episode index), so a file
@@ -18,6 +24,7 @@ order.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import os
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -78,6 +85,8 @@ class CollectConfig:
     clean_actions: bool = True  # record the expert's action without its DART noise (the label) beside the executed one
     cycle_tasks: bool = False  # episode i starts with task i mod len(tasks), from a start where it is feasible
     image_size: int | None = None  # store the RGB images resized to this square side (None: as rendered)
+    lead_in: str | None = None  # an agent spec (as nvs-eval --agent) that acts first in each attempt (recovery demos)
+    lead_in_steps: int = 120  # the longest lead-in: each attempt draws its length from 0..lead_in_steps
 
     def __post_init__(self) -> None:
         scenes = tuple(str(s).upper() for s in self.scenes)
@@ -102,6 +111,12 @@ class CollectConfig:
                 raise ValueError(f"unknown task(s) {unknown or '(none given)'}; valid: {', '.join(TASK_NAMES)}")
             object.__setattr__(self, "tasks", tuple(self.tasks))
         object.__setattr__(self, "expert", dict(self.expert))
+        if self.lead_in_steps < 1:
+            raise ValueError(f"lead_in_steps must be >= 1, got {self.lead_in_steps}")
+        if self.lead_in is not None:
+            from nvs_envs.evaluation.agents import check_agent_spec
+
+            check_agent_spec(self.lead_in)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (tuples as lists)."""
@@ -112,6 +127,8 @@ class CollectConfig:
             del out["image_size"]
         del out["novel_backend"]
         out.update(novel_backend_entry(self.novel_view, self.novel_backend))
+        if self.lead_in is None:  # absent, so that files written before lead-ins existed still resume
+            del out["lead_in"], out["lead_in_steps"]
         return out
 
 
@@ -155,6 +172,19 @@ def _env(scene: str, depth: bool, novel: str | None, images: bool):
             env = NovelViewObservation(env, backend=novel)
         _ENVS[key] = env
     return _ENVS[key]
+
+
+_LEAD_INS: dict[tuple[str, int], Any] = {}  # one agent source per (spec, env) in each process
+
+
+def _lead_in_source(spec: str, env: Any) -> Any:
+    """The process's :class:`AgentSource` of lead-in agent ``spec`` acting in ``env``."""
+    key = (spec, id(env))
+    if key not in _LEAD_INS:
+        from nvs_envs.evaluation.agents import AgentSource
+
+        _LEAD_INS[key] = AgentSource(spec, env)
+    return _LEAD_INS[key]
 
 
 def _default_factory(task: str, env: Any, rng: np.random.Generator, config: Any) -> Any:
@@ -229,31 +259,46 @@ def collect_episode(config: CollectConfig, index: int, expert_factory: ExpertFac
     steps = 0
     annotations: list[Annotation] = []
     attempts: list[tuple[str, bool]] = []
+
+    def advance(action: np.ndarray, clean: np.ndarray) -> bool:
+        """Send ``action`` and record its frame; whether the current attempt's task is now done."""
+        nonlocal obs, info, snap, steps
+        obs, _, _, _, info = env.step(action)
+        snap = sim.snapshot()
+        rec.step(action, clean, snap.robot_obs)
+        rec.observe(obs, info)
+        steps += 1
+        return oracle.success(start_snap, snap)
+
     while len(attempts) < config.tasks_per_episode and steps < config.max_episode_steps:
         choices = [t for t in feasible_tasks(symbolic_state(snap, sim.variant)) if t in pool]
         if not choices:
             break
         task = first_task if first_task is not None and not attempts else choices[int(rng.integers(len(choices)))]
         oracle = get_task(task)
-        expert = factory(task, base, rng.spawn(1)[0], expert_config)
-        start_snap, first, idle, success = snap, steps, 0, False
-        for _ in range(min(config.subtask_steps, config.max_episode_steps - steps)):
-            action = _sendable(expert.act())
-            clean = _sendable(getattr(expert, "clean_action", action))  # a stand-in expert may have no clean action
-            obs, _, _, _, info = env.step(action)
-            snap = sim.snapshot()
-            rec.step(action, clean, snap.robot_obs)
-            rec.observe(obs, info)
-            steps += 1
-            if oracle.success(start_snap, snap):
-                success = True
-                break
-            idle = idle + 1 if expert.done else 0
-            if idle > config.done_patience:
-                break
+        start_snap, success, phrasing = snap, False, None
+        if config.lead_in is not None:
+            phrasing = sample_phrasing(task, rng, split="train")
+            agent = _lead_in_source(config.lead_in, env).for_chain(int(rng.integers(2**31)))
+            agent.reset()
+            for _ in range(min(int(rng.integers(config.lead_in_steps + 1)), config.max_episode_steps - steps)):
+                action = _sendable(agent.act({**obs, "instruction": phrasing}))
+                if success := advance(action, action):  # the agent's steps carry no expert label
+                    break
+        first, idle = steps, 0
+        if not success:
+            expert = factory(task, base, rng.spawn(1)[0], expert_config)
+            for _ in range(min(config.subtask_steps, config.max_episode_steps - steps)):
+                action = _sendable(expert.act())
+                clean = _sendable(getattr(expert, "clean_action", action))  # a stand-in expert may have no clean action
+                if success := advance(action, clean):
+                    break
+                idle = idle + 1 if expert.done else 0
+                if idle > config.done_patience:
+                    break
         attempts.append((task, success))
-        if success:
-            annotations.append(Annotation(first, steps, task, sample_phrasing(task, rng, split="train")))
+        if success and steps > first:  # a task the lead-in agent finished itself has no expert frames to label
+            annotations.append(Annotation(first, steps, task, phrasing or sample_phrasing(task, rng, split="train")))
     return EpisodeData(index, scene, env_seed, sized_frames(rec.frames(), config.image_size), annotations,
                        start_state, attempts)
 
@@ -290,8 +335,25 @@ def _factory_name(factory: ExpertFactory | None) -> str:
 
 def file_config(config: CollectConfig, expert_factory: ExpertFactory | None = None) -> dict[str, Any]:
     """The config stored in (and matched against) the dataset file: another mujoco's physics
-    would not replay the stored actions, so its version is part of it."""
-    return {**config.to_dict(), "expert_factory": _factory_name(expert_factory), "mujoco": package_version("mujoco")}
+    would not replay the stored actions, so its version is part of it, as is the digest of a
+    lead-in checkpoint (a resume must not mix two policies' lead-ins under one name)."""
+    out = {**config.to_dict(), "expert_factory": _factory_name(expert_factory), "mujoco": package_version("mujoco")}
+    if config.lead_in is not None:
+        out.update(_lead_in_checkpoint(config.lead_in, config.images))
+    return out
+
+
+def _lead_in_checkpoint(spec: str, images: bool) -> dict[str, str]:
+    """The sha256 of lead-in ``spec``'s checkpoint file (none for a built-in or factory agent);
+    ValueError where the agent reads camera images that the collection does not render."""
+    from nvs_envs.evaluation.agents import checkpoint_file, default_obs_mode
+
+    path = checkpoint_file(spec)
+    if path is None:
+        return {}
+    if not images and default_obs_mode(spec) != "state":
+        raise ValueError(f"the lead-in agent {spec} reads camera images; collect with images (without --state-only)")
+    return {"lead_in_sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
 
 
 class EpisodeWorker:
@@ -329,9 +391,10 @@ def collect(config: CollectConfig, out: str | os.PathLike, *, episodes: int | No
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     _expert_config(config)  # a bad expert option fails here, not in a worker
+    stored = file_config(config, expert_factory)
     episode_pool = make_pool(WorkerSpec(EpisodeWorker, (config, expert_factory)), workers, backend,
                              in_process=workers == 1, label=lambda index: f"episode {index}")
-    writer = DatasetWriter(out, file_config(config, expert_factory), depth=config.depth, novel=config.novel_view,
+    writer = DatasetWriter(out, stored, depth=config.depth, novel=config.novel_view,
                            images=config.images, clean=config.clean_actions, compression=compression,
                            image_size=config.image_size)
     summary = CollectSummary(str(out), 0, 0, 0, 0, writer.n_episodes, writer.n_frames)

@@ -228,14 +228,24 @@ def load_checkpoint_agent(path: str, env: gym.Env) -> Agent:
     return _with_format(path, lambda fmt: fmt.load(path, env))
 
 
+def checkpoint_file(spec: str) -> Path | None:
+    """The checkpoint file an agent spec names (``pretrained:NAME``'s installed file, or a path
+    that exists); None for the built-in and factory agents."""
+    if spec.startswith(PRETRAINED):
+        return pretrained_path(spec)
+    if spec in BUILTIN_AGENTS or _FACTORY.match(spec) or not Path(spec).exists():
+        return None
+    return Path(spec)
+
+
 def default_obs_mode(spec: str) -> str:
     """The observation mode an agent reads: ``state`` for the built-ins and for checkpoints of
     state models, ``rgb`` for the rest (a factory's agent may read anything)."""
     if spec in BUILTIN_AGENTS:
         return "state"
-    if spec.startswith(PRETRAINED) or (not _FACTORY.match(spec) and Path(spec).exists()):
-        path = str(pretrained_path(spec)) if spec.startswith(PRETRAINED) else spec
-        return str(_with_format(path, lambda fmt: fmt.obs_mode(path)))
+    path = checkpoint_file(spec)
+    if path is not None:
+        return str(_with_format(str(path), lambda fmt: fmt.obs_mode(str(path))))
     return "rgb"
 
 
