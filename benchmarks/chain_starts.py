@@ -8,6 +8,7 @@ but not the others has learnt the demonstrations that start at the initial pose 
 Printed, never asserted.
 
     python benchmarks/chain_starts.py runs/nvs_noprev_c10/checkpoint.pt --starts 8
+    python benchmarks/chain_starts.py pretrained:state --starts 16
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import torch
 
 from nvs_agents.agent import load_agent
 from nvs_envs.envs.desk_env import DeskEnv
+from nvs_envs.evaluation.agents import checkpoint_file
 from nvs_envs.evaluation.tasks_eval import start_seed
 from nvs_envs.experts.expert import ExpertAgent
 from nvs_envs.tasks.symbolic import feasible_tasks, symbolic_state
@@ -36,7 +38,7 @@ def run(env: DeskEnv, agent: object, obs: dict, steps: int) -> int | None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("checkpoint")
+    p.add_argument("checkpoint", help="a checkpoint file or pretrained:NAME")
     p.add_argument("--tasks", default="turn_on_led,turn_off_led,move_slider_left,move_slider_right")
     p.add_argument("--starts", type=int, default=8, help="layouts on which the expert solves a first task")
     p.add_argument("--steps", type=int, default=150, help="steps allowed per task (the protocols allow 360)")
@@ -45,7 +47,7 @@ def main() -> None:
     torch.set_num_threads(1)
     tasks = args.tasks.split(",")
     env = DeskEnv(scene=args.scene, obs_mode="rgb", phrasing="eval")
-    policy, expert = load_agent(args.checkpoint, env), ExpertAgent(env)
+    policy, expert = load_agent(checkpoint_file(args.checkpoint) or args.checkpoint, env), ExpertAgent(env)
     wins = {"fresh start": [], "after the expert's task": []}
     print("| start | expert's task | task | fresh start | after the expert's task |\n|---|---|---|---|---|")
     for k in range(args.starts):
