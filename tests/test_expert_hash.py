@@ -1,11 +1,16 @@
 """The experts' actions are pinned: a few episodes of each skill family, regular and with the
-play-data noise, hash to the recorded value. A refactor of the experts must keep it; a change of
+play-data noise, hash to the recorded value on the reference numerics (numpy's and OpenBLAS's AVX2
+kernels, see ``benchmarks/expert_hash.py``). A refactor of the experts must keep it; a change of
 behaviour re-records it (and ``benchmarks/expert_hash.py`` over all tasks and scenes)."""
 
 from __future__ import annotations
 
 import importlib.util
+import subprocess
+import sys
 from pathlib import Path
+
+import pytest
 
 _SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "expert_hash.py"
 _spec = importlib.util.spec_from_file_location("expert_hash", _SCRIPT)
@@ -16,7 +21,11 @@ TASKS = ("lift_red_block_slider", "push_blue_block_right", "place_in_drawer", "o
 PINNED = "b661fa1960fecb81e1345817313ef04104d65b9e7b9ec20d97ec21a7e69ea4d0"
 
 
+@pytest.mark.skipif(not expert_hash.reference_numerics_available(),
+                    reason="the pinned digest was recorded on AVX2 kernels, which this CPU lacks")
 def test_expert_actions_hash_to_the_pinned_value():
-    digest, episodes, _ = expert_hash.expert_hash(["A", "D"], TASKS, [0])
-    assert episodes == 2 * 2 * len(TASKS)
+    run = subprocess.run([sys.executable, str(_SCRIPT), "--reference-numerics", "--scenes", "A", "D",
+                          "--seeds", "1", "--tasks", *TASKS], capture_output=True, text=True, check=True)
+    digest, episodes = run.stdout.split()[:2]
+    assert int(episodes) == 2 * 2 * len(TASKS)
     assert digest == PINNED
