@@ -89,7 +89,7 @@ class StatePolicyConfig:
     label: str = "clean"  # train on the expert's clean actions ("clean", DART) or the executed ones
     resample_phrasing: bool = True  # each sample's instruction drawn from all its task's training paraphrases
     ensemble_decay: float = ENSEMBLE_DECAY  # temporal ensembling weight exp(-decay * age) of older predictions
-    previous_action: bool = True  # read the action sent at the previous step (zeros at an instruction's first)
+    previous_action: bool = False  # read the action sent at the previous step (on, the policy copies it)
     command_lag: bool = True  # read how far the hand trails the actions sent since the instruction
     relative_blocks: bool = False  # also read each block's offset and yaw from the hand (see block_features)
     time_input: bool = True  # read the steps since the instruction (as a fraction of EP_LEN)
