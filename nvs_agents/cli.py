@@ -22,7 +22,7 @@ import typing
 from typing import Any
 
 from nvs_agents.models import VARIANTS
-from nvs_agents.training.trainer import PRESETS
+from nvs_agents.training.trainer import LR_SCHEDULES, PRESETS
 
 
 def _angle(text: str) -> float | str:
@@ -53,6 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(e.g. 0.999; default: the preset's, 0: the raw weights)")
     p.add_argument("--snapshot-every", type=int, default=None, metavar="STEPS",
                    help="also keep an agent every STEPS steps in <out>/snapshots (e.g. for a learning curve)")
+    p.add_argument("--lr-schedule", default=None, choices=LR_SCHEDULES,
+                   help="each stage's learning rate over its steps: constant (the presets') or a half cosine "
+                        "to 0; a resumed run keeps its own unless given")
     p.add_argument("--novel-angle", type=_angle, default=None,
                    help="NVSPolicy: the novel-view angle setting of the data ('adaptive' or degrees); "
                         "default: read from the dataset's collection config")
@@ -101,8 +104,9 @@ def config_fields(model: str, items: list[str]) -> dict[str, Any]:
 
 
 def _preset_overrides(args: argparse.Namespace) -> dict[str, Any] | None:
-    """The preset fields that the command line sets (--steps, --ema, --snapshot-every)."""
-    given = {"steps": args.steps, "ema": args.ema, "snapshot_every": args.snapshot_every}
+    """The preset fields that the command line sets (--steps, --ema, --snapshot-every, --lr-schedule)."""
+    given = {"steps": args.steps, "ema": args.ema, "snapshot_every": args.snapshot_every,
+             "lr_schedule": args.lr_schedule}
     return {k: v for k, v in given.items() if v is not None} or None
 
 

@@ -291,16 +291,21 @@ def test_deterministic_and_resumable(store, tmp_path):
     assert not torch.equal(load_checkpoint(other)["state_dict"]["head.proj.weight"], sa["head.proj.weight"])
 
 
-def test_checkpoints_hold_the_weights_moving_average_and_resume_exactly(store, tmp_path):
-    lang, ema = FakeLanguage(), {**FAST, "ema": 0.5}
-    raw = train(store, "gcbc", "smoke", seed=3, out=tmp_path / "raw", language=lang, progress=False,
-                preset_overrides=FAST)
-    whole = train(store, "gcbc", "smoke", seed=3, out=tmp_path / "a", language=lang, progress=False,
-                  preset_overrides=ema)
-    train(store, "gcbc", "smoke", seed=3, out=tmp_path / "b", language=lang, progress=False,
-          preset_overrides={**ema, "steps": 6})
+def _plain_whole_and_resumed(store, tmp_path, fields):
+    """GCBC runs of FAST's steps in ``raw`` (the preset as it is) and ``a`` (with ``fields``), and one
+    with ``fields`` trained for half the steps in ``b``, then resumed to all of them without restating
+    ``fields``."""
+    lang, changed = FakeLanguage(), {**FAST, **fields}
+    runs = [train(store, "gcbc", "smoke", seed=3, out=tmp_path / out, language=lang, progress=False,
+                  preset_overrides=preset) for out, preset in (("raw", FAST), ("a", changed),
+                                                              ("b", {**changed, "steps": 6}))]
     resumed = train(store, "gcbc", "smoke", seed=3, out=tmp_path / "b", resume=True, language=lang, progress=False,
-                    preset_overrides={"steps": FAST["steps"]})  # the run's own averaging goes on
+                    preset_overrides={"steps": FAST["steps"]})
+    return runs[0], runs[1], resumed
+
+
+def test_checkpoints_hold_the_weights_moving_average_and_resume_exactly(store, tmp_path):
+    raw, whole, resumed = _plain_whole_and_resumed(store, tmp_path, {"ema": 0.5})  # the run's own averaging goes on
     sr, sa, sb = (load_checkpoint(p) for p in (raw, whole, resumed))
     assert _rows(tmp_path / "raw") == _rows(tmp_path / "a")  # averaging changes what is saved, not the training
     for k in sa["state_dict"]:
@@ -309,6 +314,22 @@ def test_checkpoints_hold_the_weights_moving_average_and_resume_exactly(store, t
     key = "head.proj.weight"
     assert not torch.equal(sa["state_dict"][key], sr["state_dict"][key])
     assert sa["train"]["preset"]["ema"] == 0.5
+
+
+def test_a_cosine_schedule_decays_the_learning_rate_to_zero_and_a_resume_keeps_it(store, tmp_path):
+    flat, whole, extended = _plain_whole_and_resumed(store, tmp_path, {"lr_schedule": "cosine"})
+    rates = [float(r["lr"]) for r in _rows(tmp_path / "a")]
+    peak = get_preset("smoke").lr
+    assert rates == sorted(rates, reverse=True) and rates[0] < peak and rates[-1] < 0.05 * peak
+    assert {float(r["lr"]) for r in _rows(tmp_path / "raw")} == {peak}
+    # extended, the run keeps its cosine, now over the new total of steps
+    assert [float(r["lr"]) for r in _rows(tmp_path / "b")][3:] == rates[3:]
+    sa, sf, sb = (load_checkpoint(p) for p in (whole, flat, extended))
+    assert sb["train"]["preset"]["lr_schedule"] == "cosine"
+    key = "head.proj.weight"
+    assert not torch.equal(sa["state_dict"][key], sf["state_dict"][key])
+    with pytest.raises(ValueError, match="lr_schedule"):
+        get_preset("smoke", lr_schedule="linear")
 
 
 def test_the_moving_average_keeps_frozen_weights_exact(store, tmp_path):

@@ -23,6 +23,7 @@ import csv
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import tempfile
 from collections import defaultdict
@@ -69,12 +70,25 @@ class Preset:
     ema: float = 0.0  # decay per step of the weights' moving average that checkpoints hold (0: the raw weights);
     # it warms up as (1 + step) / (10 + step) until it reaches this
     snapshot_every: int = 0  # also keep <out>/snapshots/<stage>_<step>.pt every this many steps (0: none)
+    lr_schedule: str = "constant"  # each stage's learning rate over its steps: "constant" or "cosine" (to 0)
 
     def __post_init__(self) -> None:
         sizes = (self.steps, self.batch_size, self.image_batch_size, self.state_batch_size, self.vae_batch,
                  self.log_every, self.ckpt_every)
         if min(sizes) < 1 or self.vae_steps < 0 or self.snapshot_every < 0 or not 0 <= self.ema < 1:
             raise ValueError(f"invalid preset {self}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"unknown lr_schedule {self.lr_schedule!r}; valid: {', '.join(LR_SCHEDULES)}")
+
+    def lr_at(self, lr: float, step: int, steps: int) -> float:
+        """A stage's learning rate at ``step`` of its ``steps``: ``lr`` throughout, or its half cosine
+        from ``lr`` to 0 (the raw weights settle instead of staying as noisy as at the start)."""
+        if self.lr_schedule == "constant":
+            return lr
+        return 0.5 * lr * (1.0 + math.cos(math.pi * min(step, steps) / steps))
+
+
+LR_SCHEDULES = ("constant", "cosine")
 
 
 PRESETS: dict[str, Preset] = {
@@ -122,7 +136,7 @@ def write_curves(history: list[dict[str, Any]], out: Path) -> None:
     for ax, stage in zip(axes[0], stages):
         rows = [r for r in history if r["stage"] == stage]
         steps = [r["step"] for r in rows]
-        for key in sorted({k for r in rows for k in r} - {"stage", "step"}):
+        for key in sorted({k for r in rows for k in r} - {"stage", "step", "lr"}):  # loss.csv has the lr
             ax.plot(steps, [r.get(key, np.nan) for r in rows], label=key, lw=2 if key == "loss" else 1)
         ax.set_title(f"stage {stage}")
         ax.set_xlabel("step")
@@ -209,6 +223,8 @@ class _Run:
         bar = tqdm(range(start, steps), initial=start, total=steps, desc=f"{self.variant} {name}",
                    disable=not self.progress)
         for step in bar:
+            for group in opt.param_groups:
+                group["lr"] = p.lr_at(lr, step, steps)
             out = step_loss(*self.dist.shard(draw()))
             opt.zero_grad(set_to_none=True)
             out["loss"].backward()
@@ -221,7 +237,8 @@ class _Run:
                 acc[k].append(float(v.detach()))
             done = step + 1
             if done % p.log_every == 0 or done == steps:
-                row = {"stage": name, "step": done, **self.dist.mean({k: float(np.mean(v)) for k, v in acc.items()})}
+                row = {"stage": name, "step": done, **self.dist.mean({k: float(np.mean(v)) for k, v in acc.items()}),
+                       "lr": p.lr_at(lr, step, steps)}
                 self.state["history"].append(row)
                 bar.set_postfix(loss=f"{row['loss']:.3f}")
                 acc.clear()
@@ -452,8 +469,11 @@ def _train(data: str | Path | Sequence[str | Path] | Store, variant: str, p: Pre
             raise ValueError(f"{ckpt} trains {payload['variant']!r}, not {variant!r}")
         model = build_model(payload)
         seed = int(payload["train"].get("seed", seed))  # a resumed run keeps its own seed and scenes
-        if "ema" not in (preset_overrides or {}):  # ... and its weight averaging
-            p = dataclasses.replace(p, ema=float(payload["train"].get("preset", {}).get("ema", 0.0)))
+        saved = payload["train"].get("preset", {})
+        if "ema" not in (preset_overrides or {}):  # ... and its weight averaging and learning-rate schedule
+            p = dataclasses.replace(p, ema=float(saved.get("ema", 0.0)))
+        if "lr_schedule" not in (preset_overrides or {}):
+            p = dataclasses.replace(p, lr_schedule=str(saved.get("lr_schedule", "constant")))
         scenes = payload["metadata"].get("scenes", scenes)
     else:
         torch.manual_seed(seed)
