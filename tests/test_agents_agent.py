@@ -131,7 +131,7 @@ STEPS_ON = {"previous_action": True, "command_lag": True}  # the agent tracks wh
 @pytest.mark.parametrize("variant,overrides", [("nvspolicy", {"ffn": 256}),
                                                ("nvspolicy", {"ffn": 256, "chunk": 4, **STEPS_ON}),
                                                ("nvspolicy", {"ffn": 256, "estimator_semantic": True}),
-                                               ("gcbc", {}), ("hulc", {"replan_every": 5, "window": 8}),
+                                               ("gcbc", STEPS_ON), ("hulc", {"replan_every": 5, "window": 8}),
                                                ("state", {})])
 def test_batched_agent_matches_one_agent_per_env(env, variant, overrides):
     torch.manual_seed(0)

@@ -5,7 +5,7 @@ through an MLP to the same logistic-mixture action head as the other models. No 
 no memory: a training window is just 15 independent frames, so a batch costs what the other
 models' batches cost. Like NVSPolicy (and unlike CALVIN's GCBC) it also reads the step inputs
 (robot_obs, the time since the instruction and, as it sees one frame at a time like the state
-policy, the previous action and the command lag) and imitates the clean actions of a DART
+policy, the command lag) and imitates the clean actions of a DART
 collection; each is a config switch.
 """
 
@@ -39,8 +39,8 @@ class GCBCConfig(StepInputFields):
     dropout: float = 0.1
     window: int = 15  # frames per training sample (each predicted on its own): the others' budget
     mixture: MixtureConfig = field(default_factory=MixtureConfig)
-    # one frame at a time, like the state policy, which gained from these (the windowed models read neither)
-    previous_action: bool = True
+    # one frame at a time, like the state policy, which gained from the lag (the windowed models do not
+    # read it); the previous action stays off, as for every model: the state policy copied it too
     command_lag: bool = True
 
 
