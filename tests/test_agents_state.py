@@ -142,6 +142,24 @@ def test_acting_ensembles_the_chunks_and_restarts_with_each_instruction(led_data
     assert agent.memory["chunk_step"] == 1 and len(agent.memory["chunks"]) == 1
 
 
+def test_film_lets_the_instruction_gate_the_hidden_features_and_survives_a_checkpoint(led_data, tmp_path):
+    ckpt = train(led_data, "state", "smoke", seed=0, out=tmp_path / "run", progress=False, language=FakeLanguage(),
+                 model_overrides={"film": True})
+    model = load_agent(ckpt, language=FakeLanguage()).model
+    assert model.config.film
+    inputs = torch.randn(5, model.in_dim)
+    on, off = torch.randn(1, 384).expand(5, -1), torch.randn(1, 384).expand(5, -1)
+    with torch.no_grad():
+        film = model.predict_chunk(inputs, on)
+        assert torch.equal(film, model.predict_chunk(inputs, on))  # the agent's model acts without dropout
+        assert not torch.allclose(film, model.predict_chunk(inputs, off))
+        for f in model.film:  # without its gates the same weights predict otherwise: training moved them
+            f.weight.zero_()
+            f.bias.zero_()
+        assert not torch.allclose(film, model.predict_chunk(inputs, on))
+    assert make_model("state").config.film is False
+
+
 def test_training_on_clean_labels_needs_them_in_the_dataset(tmp_path):
     from agents_fakes import make_store
 

@@ -61,6 +61,7 @@ def block_features(robot_obs: np.ndarray | torch.Tensor, scene_obs: np.ndarray |
 
 
 HEADS = ("l1", "mixture")
+_LAYER_MODULES = 4  # Linear, LayerNorm, GELU, Dropout per hidden layer of StatePolicy.mlp
 MIXTURE_WIDTH = 128  # features per chunk step fed to the mixture head
 _STEPS = np.array([ControlConfig.pos_step] * 3 + [ControlConfig.rot_step] * 3, np.float32)
 
@@ -95,6 +96,7 @@ class StatePolicyConfig:
     time_input: bool = True  # read the steps since the instruction (as a fraction of EP_LEN)
     gripper_weight: float = 0.1  # of the gripper's logistic loss against the arm's L1 (the l1 head)
     head: str = "mixture"  # "mixture": the logistic-mixture head of the image models (its mode); "l1": L1 regression
+    film: bool = False  # also scale and shift each hidden layer's features by the instruction (FiLM)
 
     @property
     def window(self) -> int:  # the trainer's window: one step and its chunk of targets
@@ -122,6 +124,11 @@ class StatePolicy(PolicyModel):
             layers += [nn.Linear(width, c.hidden), nn.LayerNorm(c.hidden), nn.GELU(), nn.Dropout(c.dropout)]
             width = c.hidden
         self.mlp = nn.Sequential(*layers)
+        if c.film:  # zero-initialised: training starts from the concatenating MLP
+            self.film = nn.ModuleList(nn.Linear(c.lang_dim, 2 * c.hidden) for _ in range(c.layers))
+            for f in self.film:
+                nn.init.zeros_(f.weight)
+                nn.init.zeros_(f.bias)
         if c.head not in HEADS:
             raise ValueError(f"unknown head {c.head!r}; valid: {', '.join(HEADS)}")
         if c.head == "l1":
@@ -164,7 +171,15 @@ class StatePolicy(PolicyModel):
         self.feat_std.copy_(inputs.std(0).clamp(min=1e-2))  # a nearly constant input (the button) stays small
 
     def _hidden(self, inputs: torch.Tensor, lang: torch.Tensor) -> torch.Tensor:
-        return self.mlp(torch.cat([(inputs - self.feat_mean) / self.feat_std, lang], dim=-1))
+        h = torch.cat([(inputs - self.feat_mean) / self.feat_std, lang], dim=-1)
+        if not self.config.film:
+            return self.mlp(h)
+        for i, layer in enumerate(self.mlp):
+            h = layer(h)
+            if i % _LAYER_MODULES == 1:  # after each LayerNorm: the instruction gates which features pass
+                scale, shift = self.film[i // _LAYER_MODULES](lang).chunk(2, dim=-1)
+                h = h * (1.0 + scale) + shift
+        return h
 
     def _predict(self, inputs: torch.Tensor, lang: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The L1 head's (B, chunk, 6) arm actions and (B, chunk) gripper logits."""
