@@ -186,7 +186,7 @@ class StatePolicy(PolicyModel):
         h = self._hidden(inputs, lang)
         return self.arm(h).reshape(-1, self.config.chunk, ARM_DIMS), self.gripper(h)
 
-    def _mixture(self, inputs: torch.Tensor, lang: torch.Tensor) -> dict[str, torch.Tensor]:
+    def mixture_params(self, inputs: torch.Tensor, lang: torch.Tensor) -> dict[str, torch.Tensor]:
         """The mixture head's parameters per chunk step (B, chunk, ...)."""
         h = self.per_step(self._hidden(inputs, lang)).reshape(-1, self.config.chunk, MIXTURE_WIDTH)
         return self.mixture(h)
@@ -196,7 +196,7 @@ class StatePolicy(PolicyModel):
         if self.config.head == "l1":
             arm, grip = self._predict(inputs, lang)
             return torch.cat([arm, torch.sigmoid(grip)[..., None]], dim=-1)
-        return chunk_actions(self._mixture(inputs, lang))
+        return chunk_actions(self.mixture_params(inputs, lang))
 
     def loss(self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None
              ) -> dict[str, torch.Tensor]:
@@ -205,7 +205,7 @@ class StatePolicy(PolicyModel):
         inputs = self.inputs(batch["robot_obs"], batch["scene_obs"], batch["prev_action"], batch["lag"], batch["t"])
         target, mask = batch["actions"], batch["mask"].float()
         if self.config.head == "mixture":
-            arm_nll, grip_ce = self.mixture.nll(self._mixture(inputs, batch["lang"]), target)
+            arm_nll, grip_ce = self.mixture.nll(self.mixture_params(inputs, batch["lang"]), target)
             arm, grip = masked_mean(arm_nll, batch["mask"]), masked_mean(grip_ce, batch["mask"])
             return {"arm_nll": arm, "gripper": grip, "loss": arm + grip}
         arm, grip = self._predict(inputs, batch["lang"])
