@@ -160,6 +160,28 @@ def test_film_lets_the_instruction_gate_the_hidden_features_and_survives_a_check
     assert make_model("state").config.film is False
 
 
+def test_lag_dropout_trains_a_share_of_the_samples_as_if_the_hand_had_no_lag(led_data):
+    with open_dataset(led_data) as store:
+        data = StateDataset(store, FakeLanguage().encode, chunk=10)
+    raw = data.sample(np.random.default_rng(0), 64)
+    batch = {k: torch.as_tensor(np.asarray(v)) for k, v in raw.items()}
+    assert batch["lag"].abs().sum() > 0
+    no_lag = {**batch, "lag": torch.zeros_like(batch["lag"])}
+
+    def loss(dropout, b, seed=0):
+        torch.manual_seed(0)
+        model = make_model("state", lag_dropout=dropout).eval()  # eval: no feature dropout, the same weights
+        with torch.no_grad():
+            return float(model.loss(b, torch.Generator().manual_seed(seed))["loss"])
+
+    assert loss(1.0, batch) == loss(0.0, no_lag)
+    assert loss(0.0, batch) != loss(0.0, no_lag)
+    half = [loss(0.5, batch, seed) for seed in range(3)]
+    assert len(set(half)) > 1 and loss(0.0, batch) not in half and loss(0.0, no_lag) not in half
+    with pytest.raises(ValueError, match="lag_dropout"):
+        make_model("state", lag_dropout=1.5)
+
+
 def test_training_on_clean_labels_needs_them_in_the_dataset(tmp_path):
     from agents_fakes import make_store
 

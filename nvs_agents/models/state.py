@@ -97,6 +97,13 @@ class StatePolicyConfig:
     gripper_weight: float = 0.1  # of the gripper's logistic loss against the arm's L1 (the l1 head)
     head: str = "mixture"  # "mixture": the logistic-mixture head of the image models (its mode); "l1": L1 regression
     film: bool = False  # also scale and shift each hidden layer's features by the instruction (FiLM)
+    # the share of training samples whose command lag is zeroed, so that the policy also learns to start a
+    # motion from rest instead of only carrying on the one the lag shows (ChauffeurNet's past-motion dropout)
+    lag_dropout: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.lag_dropout <= 1.0:
+            raise ValueError(f"lag_dropout must be in [0, 1], got {self.lag_dropout}")
 
     @property
     def window(self) -> int:  # the trainer's window: one step and its chunk of targets
@@ -202,7 +209,10 @@ class StatePolicy(PolicyModel):
              ) -> dict[str, torch.Tensor]:
         """A :class:`~nvs_agents.training.state_data.StateDataset` batch: raw inputs, ``lang`` (B, 384),
         ``actions`` (B, chunk, 7) labels and their ``mask`` (B, chunk)."""
-        inputs = self.inputs(batch["robot_obs"], batch["scene_obs"], batch["prev_action"], batch["lag"], batch["t"])
+        lag = batch["lag"]
+        if self.config.lag_dropout > 0:
+            lag = lag * (torch.rand(len(lag), 1, generator=generator, device=lag.device) >= self.config.lag_dropout)
+        inputs = self.inputs(batch["robot_obs"], batch["scene_obs"], batch["prev_action"], lag, batch["t"])
         target, mask = batch["actions"], batch["mask"].float()
         if self.config.head == "mixture":
             arm_nll, grip_ce = self.mixture.nll(self.mixture_params(inputs, batch["lang"]), target)
