@@ -182,6 +182,34 @@ def test_lag_dropout_trains_a_share_of_the_samples_as_if_the_hand_had_no_lag(led
         make_model("state", lag_dropout=1.5)
 
 
+def test_drop_idle_leaves_out_the_steps_where_the_expert_holds_still(led_data, tmp_path):
+    from agents_fakes import make_store
+
+    with open_dataset(led_data) as store:
+        every = StateDataset(store, FakeLanguage().encode, chunk=4)
+        active = StateDataset(store, FakeLanguage().encode, chunk=4, drop_idle=True)
+    idle = (np.abs(every.targets[:, 0, :6]).max(-1) == 0) & \
+        (np.sign(every.targets[:, 0, 6]) == np.sign(every.robot_obs[:, 14]))
+    assert idle.any() and active.n_idle == idle.sum() and active.n_frames == every.n_frames - idle.sum()
+    np.testing.assert_array_equal(active.index, every.index[~idle])  # the rest are the same samples ...
+    np.testing.assert_array_equal(active.targets, every.targets[~idle])  # ... with their labels unchanged
+    np.testing.assert_array_equal(active.lag, every.lag[~idle])
+    assert (np.abs(active.targets[:, 1:, :6]).max(-1) == 0).any()  # idle steps stay in the later labels
+    grip_changes = (np.abs(every.targets[:, 0, :6]).max(-1) == 0) & ~idle
+    assert grip_changes.any() and np.isin(every.index[grip_changes], active.index).all()
+    with open_dataset(led_data) as store:  # with a threshold the noise corrections at a move's end go too
+        looser = StateDataset(store, FakeLanguage().encode, chunk=4, drop_idle=True, idle_action=0.15)
+    small = (np.abs(every.targets[:, 0, :6]).max(-1) <= 0.15) & \
+        (np.sign(every.targets[:, 0, 6]) == np.sign(every.robot_obs[:, 14]))
+    assert small.sum() > idle.sum() and looser.n_frames == every.n_frames - small.sum()
+    np.testing.assert_array_equal(looser.index, every.index[~small])
+    with pytest.raises(ValueError, match="idle_action"):
+        make_model("state", idle_action=1.5)
+    store, _ = make_store(tmp_path / "play.h5", n_episodes=1, length=20, clean=False)
+    with pytest.raises(ValueError, match="drop_idle"):
+        StateDataset(store, FakeLanguage().encode, chunk=4, label="executed", drop_idle=True)
+
+
 def test_training_on_clean_labels_needs_them_in_the_dataset(tmp_path):
     from agents_fakes import make_store
 

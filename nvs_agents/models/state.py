@@ -100,10 +100,14 @@ class StatePolicyConfig:
     # the share of training samples whose command lag is zeroed, so that the policy also learns to start a
     # motion from rest instead of only carrying on the one the lag shows (ChauffeurNet's past-motion dropout)
     lag_dropout: float = 0.0
+    drop_idle: bool = False  # train on no step where the expert idles (arm still, gripper unchanged): see idle_steps
+    idle_action: float = 0.0  # the largest clean arm action that counts as idle (0: only the expert's holds)
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.lag_dropout <= 1.0:
             raise ValueError(f"lag_dropout must be in [0, 1], got {self.lag_dropout}")
+        if not 0.0 <= self.idle_action < 1.0:
+            raise ValueError(f"idle_action must be in [0, 1), got {self.idle_action}")
 
     @property
     def window(self) -> int:  # the trainer's window: one step and its chunk of targets

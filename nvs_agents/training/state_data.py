@@ -7,7 +7,8 @@ then, with the next ``chunk``
 action labels of the same annotation (masked past its end). The label is the expert's
 clean action where the dataset has it (``clean_actions``: DART, the noise executed but not
 imitated), else the executed one. Each sample's instruction is drawn afresh from all of its
-task's training paraphrases, or is the annotation's own phrasing.
+task's training paraphrases, or is the annotation's own phrasing. With ``drop_idle`` the
+expert's idle steps (:func:`idle_steps`) are not samples; they stay in other samples' labels.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 from nvs_agents.models.state import command_lag
 from nvs_agents.models.base import LABELS
 from nvs_agents.training.data import Store, _text, select_annotations
+from nvs_envs.state import GRIPPER_ACTION
 from nvs_envs.tasks.language import train_phrasings
 
 
@@ -27,7 +29,8 @@ class StateDataset:
     """Annotated steps of a dataset, in memory (see the module docstring)."""
 
     def __init__(self, store: Store, lang_embed: Callable[[Sequence[str]], np.ndarray], chunk: int,
-                 label: str = "clean", resample_phrasing: bool = True, scenes: Sequence[str] | None = None) -> None:
+                 label: str = "clean", resample_phrasing: bool = True, scenes: Sequence[str] | None = None,
+                 drop_idle: bool = False, idle_action: float = 0.0) -> None:
         if label not in LABELS:
             raise ValueError(f"unknown label {label!r}; valid: {', '.join(LABELS)}")
         missing = [k for k in ("robot_obs", "scene_obs", "rel_actions") if k not in store.keys]
@@ -36,6 +39,9 @@ class StateDataset:
         if label == "clean" and "clean_actions" not in store.keys:
             raise ValueError("the dataset has no clean_actions (collected before they were recorded, or with "
                              "--no-clean-actions): train with label 'executed' or collect again")
+        if drop_idle and "clean_actions" not in store.keys:
+            raise ValueError("drop_idle finds the expert's idle steps in its clean_actions, which the dataset "
+                             "does not have: collect again with them, or train with --set drop_idle=false")
         n = int(store.n_frames)
         anns, self.scenes = select_annotations(store, scenes)
         self.chunk = chunk
@@ -73,6 +79,14 @@ class StateDataset:
         self._phrasings = [table[[unique.index(p) for p in ps]] for ps in texts]
         self.resample_phrasing = resample_phrasing
         self.bounds = np.array([[int(a.start), int(a.stop)] for a in anns])  # for the run's metadata
+        self.n_idle = 0
+        if drop_idle:
+            clean = labels if label == "clean" else store.read("clean_actions", 0, n).astype(np.float32)
+            keep = ~idle_steps(clean[frames], self.robot_obs, idle_action)
+            self.n_idle = int((~keep).sum())
+            for name in ("robot_obs", "scene_obs", "t", "prev_action", "lag", "mask", "targets", "actions", "index",
+                         "task_ids", *(() if resample_phrasing else ("ann_text",))):
+                setattr(self, name, getattr(self, name)[keep])
 
     @property
     def n_frames(self) -> int:
@@ -94,6 +108,17 @@ class StateDataset:
         return {"robot_obs": self.robot_obs[which], "scene_obs": self.scene_obs[which],
                 "prev_action": self.prev_action[which], "lag": self.lag[which], "t": self.t[which], "lang": lang,
                 "actions": self.targets[which], "mask": self.mask[which]}
+
+
+def idle_steps(clean: np.ndarray, robot_obs: np.ndarray, idle_action: float = 0.0) -> np.ndarray:
+    """Which steps the expert idles: no dimension of its clean arm action exceeds ``idle_action``
+    (0: it holds its target; about 0.15: also its corrections of the action noise while a move's
+    end waits for the hand) and its gripper command is the one in effect (robot_obs' last
+    gripper action). The state does not show when such a wait ends, so a policy cloning those
+    steps learns a chance of moving on that its most likely action never takes: it stays.
+    OpenVLA likewise filters no-op actions out of its LIBERO fine-tuning data."""
+    still = np.abs(clean[:, :6]).max(-1) <= idle_action
+    return still & (np.sign(clean[:, 6]) == np.sign(robot_obs[:, GRIPPER_ACTION]))
 
 
 def _lags(executed: np.ndarray, robot_obs: np.ndarray) -> np.ndarray:

@@ -493,7 +493,8 @@ def _train(data: str | Path | Sequence[str | Path] | Store, variant: str, p: Pre
     if model.uses_state:
         c = model.config
         data_set: WindowDataset | StateDataset = StateDataset(store, language.encode, c.chunk, c.label,
-                                                              c.resample_phrasing, scenes)
+                                                              c.resample_phrasing, scenes, c.drop_idle,
+                                                              c.idle_action)
         stats = stats or Stats.compute(data_set.actions, data_set.robot_obs)
         if payload is None:
             raw = to_torch(data_set.all_inputs(), dev)
