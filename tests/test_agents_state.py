@@ -218,6 +218,9 @@ def test_training_on_clean_labels_needs_them_in_the_dataset(tmp_path):
         train(store, "state", "smoke", out=tmp_path / "a", language=FakeLanguage(), progress=False)
     with pytest.raises(ValueError, match="no clean_actions"):
         train(store, "nvspolicy", "smoke", out=tmp_path / "c", language=FakeLanguage(), progress=False)
+    with pytest.raises(ValueError, match="drop_idle=false"):  # it finds idle steps in the clean labels
+        train(store, "state", "smoke", out=tmp_path / "d", language=FakeLanguage(), progress=False,
+              model_overrides={"label": "executed", "drop_idle": True})
     ckpt = train(store, "state", "smoke", out=tmp_path / "b", language=FakeLanguage(), progress=False,
                  model_overrides={"label": "executed"})
     assert ckpt.exists()
