@@ -1,6 +1,6 @@
 """How much of a data set's annotated steps the expert spends idle, and for how long at a time.
 
-An idle step (``nvs_agents.training.state_data.idle_steps``) is one where no dimension of the
+An idle step (``nvs_agents.training.data.idle_steps``) is one where no dimension of the
 expert's clean arm action exceeds a threshold and its gripper command stays as it is: at 0 its
 holds (a timer, the fingers closing), at about 0.15 also its corrections of the action noise
 while a move's end waits for the target to settle. The state does not show when such a wait
@@ -16,8 +16,8 @@ import argparse
 
 import numpy as np
 
-from nvs_agents.training.data import open_store
-from nvs_agents.training.state_data import StateDataset, idle_steps
+from nvs_agents.training.data import idle_steps, open_store
+from nvs_agents.training.state_data import StateDataset
 
 
 def run_lengths(idle: np.ndarray, index: np.ndarray, t: np.ndarray) -> np.ndarray:

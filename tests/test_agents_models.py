@@ -49,6 +49,7 @@ def _batch(model, b=2, length=None, seed=0):
                  keyframe=torch.rand(b, length, generator=g) > 0.5, mask=torch.ones(b, length, dtype=torch.bool),
                  lang=torch.randn(b, 384, generator=g), **_step_inputs(model, (b, length), g))
     batch["mask"][0, -3:] = False
+    batch["label_mask"] = batch["mask"].clone()
     return batch
 
 
@@ -71,6 +72,33 @@ def test_every_variant_trains_and_acts(variant):
         feats = [model.step_features(frame) for _ in range(3)]
         action = model.act(torch.cat(feats)[None], torch.randn(1, 384), {})
     assert action.shape == (7,) and float(action.abs().max()) <= 1.0 and abs(float(action[6])) == 1.0
+
+
+@pytest.mark.parametrize("variant", ["gcbc", "hulc", "nvspolicy"])
+def test_image_policies_learn_no_action_where_the_label_mask_leaves_a_step_out(variant):
+    torch.manual_seed(0)
+    small = {"ffn": 256, "window": 6, "chunk": 3} if variant == "nvspolicy" else {}
+    model = make_model(variant, **small).eval()  # no dropout: the loss is a function of the batch
+    batch = _batch(model, length=6)
+    g = torch.Generator().manual_seed(3)
+    batch["action_chunks"] = torch.rand(2, 6, 3, 7, generator=g) * 2 - 1
+    batch["chunk_mask"] = torch.ones(2, 6, 3, dtype=torch.bool)
+    batch["label_mask"][1, 2] = False  # an idle step
+
+    def action_loss(b):
+        with torch.no_grad():
+            return float(model.loss(b, torch.Generator().manual_seed(0))["action"])
+
+    base = action_loss(batch)
+    for row, counts in ((2, False), (3, True)):  # step 2's own labels do not count; step 3's do
+        moved = {k: v.clone() for k, v in batch.items()}
+        moved["actions"][1, row, :6] = -moved["actions"][1, row, :6]
+        moved["action_chunks"][1, row, :, :6] = -moved["action_chunks"][1, row, :, :6]
+        assert (action_loss(moved) != base) == counts, row
+    unmasked = {**batch, "label_mask": batch["mask"]}
+    assert action_loss(unmasked) != base
+    with pytest.raises(ValueError, match="idle_action"):
+        make_model(variant, idle_action=-0.1)
 
 
 @pytest.mark.parametrize("semantic", [False, True])

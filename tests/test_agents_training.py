@@ -116,6 +116,38 @@ def test_windows_carry_the_next_actions_of_each_frame_within_its_annotation():
     assert not batch["chunk_mask"].all()
 
 
+def test_windows_leave_the_expert_s_idle_steps_out_of_their_label_mask():
+    from nvs_agents.training.data import idle_steps
+
+    store = _ArrayStore()
+    clean = store.arrays["rel_actions"].copy()
+    clean[::3, :6] = 0.0  # the arm holds still at every third frame ...
+    clean[::6, :6] = 0.1  # ... or, at every sixth, only corrects a little
+    clean[:, 6] = np.sign(store.arrays["robot_obs"][:, 14])  # the gripper command stays as it is
+    clean[9, 6] = -clean[9, 6]  # except where it changes, which is no idle step
+    store.arrays["clean_actions"] = clean
+    store.keys = (*store.keys, "clean_actions")
+    every = WindowDataset(store, ("rgb_static",), {"rgb_static": 4}, 3, FakeLanguage().encode, progress=False,
+                          label="clean", action_chunk=4)
+    batch = every.sample(np.random.default_rng(0), 64)
+    assert (batch["label_mask"] == batch["mask"]).all()
+    for threshold in (0.0, 0.15):
+        data = WindowDataset(store, ("rgb_static",), {"rgb_static": 4}, 3, FakeLanguage().encode, progress=False,
+                             label="clean", action_chunk=4, drop_idle=True, idle_action=threshold)
+        batch = data.sample(np.random.default_rng(0), 64)
+        frame = batch["rgb_static"][..., 0, 0, 0].astype(int)  # the images hold their frame's index
+        idle = (frame % 3 == 0) & ((frame % 6 != 0) | (threshold > 0)) & (frame != 9)
+        assert idle.any()
+        np.testing.assert_array_equal(batch["label_mask"], batch["mask"] & ~idle)
+        np.testing.assert_array_equal(data.idle, idle_steps(clean[data.index], data.robot_obs, threshold))
+        np.testing.assert_array_equal(batch["actions"], every.sample(np.random.default_rng(0), 64)["actions"])
+        assert (np.abs(batch["action_chunks"][..., 1:, :6]).max(-1) == 0).any()  # idle steps stay in the chunks
+    del store.arrays["clean_actions"]
+    store.keys = store.keys[:-1]
+    with pytest.raises(ValueError, match="drop_idle=false"):
+        WindowDataset(store, (), {}, 3, FakeLanguage().encode, progress=False, drop_idle=True)
+
+
 class _ArrayStore:
     """Three 20-frame episodes (D, D, A) whose images encode their frame index, partly annotated."""
 

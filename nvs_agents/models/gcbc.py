@@ -101,7 +101,7 @@ class GCBC(PolicyModel):
              ) -> dict[str, torch.Tensor]:
         params = self._params(self._features(batch), batch["lang"])
         arm, grip = self.head.nll(params, batch["actions"])
-        action = masked_mean(arm + grip, batch["mask"])
+        action = masked_mean(arm + grip, batch["label_mask"])
         return {"action": action, "loss": action}
 
     def step_features(self, frame: dict[str, torch.Tensor]) -> torch.Tensor:

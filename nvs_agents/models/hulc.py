@@ -136,7 +136,7 @@ class HULC(PolicyModel):
         decoded = torch.cat([feats, self.step_inputs(batch)], dim=-1) if self.step_inputs.dim else feats
         params, _ = self._decode(decoded, hard + probs - probs.detach(), batch["lang"])
         arm, grip = self.head.nll(params, batch["actions"])
-        out = {"action": masked_mean(arm + grip, mask), "plan_kl": kl.mean()}
+        out = {"action": masked_mean(arm + grip, batch["label_mask"]), "plan_kl": kl.mean()}
         out["loss"] = out["action"] + c.kl_beta * out["plan_kl"]
         return out
 

@@ -253,8 +253,9 @@ class NVSPolicy(PolicyModel):
 
     def action_targets(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """The labels (B, L, chunk, 7) the action NLL scores and where they count (B, L, chunk):
-        each step's next ``chunk`` actions, masked past the annotation's end."""
-        mask = batch["mask"]
+        each step's next ``chunk`` actions, masked past the annotation's end and, at the steps
+        that ``label_mask`` leaves out (the expert's idle steps), entirely."""
+        mask = batch["label_mask"]
         if self.config.chunk > 1:
             return batch["action_chunks"], batch["chunk_mask"] & mask[..., None]
         return batch["actions"][..., None, :], mask[..., None]

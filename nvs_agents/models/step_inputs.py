@@ -75,8 +75,9 @@ class StepInputs(nn.Module):
 @dataclass(frozen=True)
 class StepInputFields:
     """The config switches every image policy shares: which step inputs it reads, the actions it
-    imitates (``clean``: the expert's of a DART collection, or ``executed``) and whether each
-    window's instruction is drawn from all of its task's training paraphrases."""
+    imitates (``clean``: the expert's of a DART collection, or ``executed``), whether each
+    window's instruction is drawn from all of its task's training paraphrases and whether the
+    expert's idle steps count as labels."""
 
     proprioception: bool = True  # robot_obs, the TCP's angles as (sin, cos)
     # the two below are off by default: over a window of frames a policy reading them copies its own
@@ -86,10 +87,14 @@ class StepInputFields:
     time_input: bool = True  # steps since the instruction, / EP_LEN
     label: str = "clean"
     resample_phrasing: bool = True
+    drop_idle: bool = False  # no action loss where the expert idles (nvs_agents.training.data.idle_steps)
+    idle_action: float = 0.0  # the largest clean arm action that counts as idle (0: only the expert's holds)
 
     def __post_init__(self) -> None:
         if self.label not in LABELS:
             raise ValueError(f"unknown label {self.label!r}; valid: {', '.join(LABELS)}")
+        if not 0.0 <= self.idle_action < 1.0:
+            raise ValueError(f"idle_action must be in [0, 1), got {self.idle_action}")
 
     def step_inputs(self) -> StepInputs:
         """The module of the chosen step inputs."""

@@ -29,6 +29,7 @@ from nvs_agents.models.base import LABELS
 from nvs_agents.models.skills import SkillLabelConfig, label_episode
 from nvs_agents.models.state import command_lag
 from nvs_envs.images import resize_images
+from nvs_envs.state import GRIPPER_ACTION
 from nvs_envs.tasks.language import train_phrasings
 
 IMAGE_KEYS = ("rgb_static", "rgb_gripper", "rgb_novel")
@@ -53,6 +54,21 @@ def open_store(path: str | Path | Sequence[str | Path]) -> Store:
     except ImportError as exc:
         raise RuntimeError(f"the dataset store nvs_envs.data.store is not available: {exc}") from exc
     return open_datasets([path] if isinstance(path, (str, Path)) else list(path))
+
+
+NO_CLEAN_FOR_IDLE = ("drop_idle finds the expert's idle steps in its clean_actions, which the dataset does not "
+                     "have: collect again with them, or train with --set drop_idle=false")
+
+
+def idle_steps(clean: np.ndarray, robot_obs: np.ndarray, idle_action: float = 0.0) -> np.ndarray:
+    """Which steps the expert idles: no dimension of its clean arm action exceeds ``idle_action``
+    (0: it holds its target; about 0.15: also its small corrections while the hand settles at a
+    move's end) and its gripper command is the one in effect (robot_obs' last
+    gripper action). The state does not show when such a wait ends, so a policy cloning those
+    steps learns a chance of moving on that its most likely action never takes: it stays.
+    OpenVLA likewise filters no-op actions out of its LIBERO fine-tuning data."""
+    still = np.abs(clean[:, :6]).max(-1) <= idle_action
+    return still & (np.sign(clean[:, 6]) == np.sign(robot_obs[:, GRIPPER_ACTION]))
 
 
 @dataclass(frozen=True)
@@ -98,19 +114,24 @@ class WindowDataset:
             paraphrases instead of the annotation's own.
         action_chunk: with n > 1, batches also hold each frame's labels of its next n steps
             (``action_chunks`` (B, L, n, 7), ``chunk_mask`` (B, L, n): within the annotation).
+        drop_idle: batches' ``label_mask`` (B, L), where a frame's action label counts, also leaves
+            out the frames where the expert idles (:func:`idle_steps` at ``idle_action``); they
+            stay inputs and stay in the chunks of the frames before them.
     """
 
     def __init__(self, store: Store, frame_keys: Sequence[str], sizes: dict[str, int], window: int,
                  lang_embed: Any, stats: Stats | None = None, skills: SkillLabelConfig = SkillLabelConfig(),
                  chunk: int = 512, progress: bool = True, scenes: Sequence[str] | None = None,
                  defer_images: bool = False, label: str = "executed", resample_phrasing: bool = False,
-                 action_chunk: int = 1) -> None:
+                 action_chunk: int = 1, drop_idle: bool = False, idle_action: float = 0.0) -> None:
         if label not in LABELS:
             raise ValueError(f"unknown label {label!r}; valid: {', '.join(LABELS)}")
         if label == "clean" and "clean_actions" not in store.keys:
             raise ValueError("the dataset has no clean_actions (collected before they were recorded, or with "
                              "--no-clean-actions): train with label 'executed' (--set label=executed) or collect "
                              "again")
+        if drop_idle and "clean_actions" not in store.keys:
+            raise ValueError(NO_CLEAN_FOR_IDLE)
         unknown = [k for k in frame_keys if k not in IMAGE_KEYS]
         if unknown:
             raise ValueError(f"unknown image keys {unknown}; valid: {', '.join(IMAGE_KEYS)}")
@@ -142,6 +163,10 @@ class WindowDataset:
         self.index = np.concatenate([np.arange(a, b) for a, b in runs])
         self.actions, self.robot_obs = actions[self.index], robot_obs[self.index]  # labels, states
         self.executed = executed[self.index]  # what was sent: the previous action and the command lag
+        self.idle = np.zeros(len(self.index), bool)
+        if drop_idle:
+            clean = actions if label == "clean" else store.read("clean_actions", 0, n).astype(np.float32)
+            self.idle = idle_steps(clean[self.index], self.robot_obs, idle_action)
         self._sent = np.concatenate([np.zeros((1, 6)), np.cumsum(self.executed[:, :6], axis=0, dtype=np.float64)])
         self.skill, self.episode_scene = skill[self.index], scene_of[self.index]
         self.stats = stats if stats is not None else Stats.compute(self.actions, self.robot_obs)
@@ -228,7 +253,7 @@ class WindowDataset:
             lang = np.stack([self._paraphrases[t][int(rng.integers(len(self._paraphrases[t])))]
                              for t in self.task_of[which]])
         batch.update(actions=self.actions[idx], skill=self.skill[idx], keyframe=self.keyframe[idx], mask=mask,
-                     lang=lang, **self.step_inputs(idx, start))
+                     label_mask=mask & ~self.idle[idx], lang=lang, **self.step_inputs(idx, start))
         if self.action_chunk > 1:
             ahead = steps[..., None] + np.arange(self.action_chunk)
             batch["action_chunks"] = self.actions[np.minimum(ahead, stop[:, None, None] - 1)]

@@ -20,8 +20,7 @@ import numpy as np
 
 from nvs_agents.models.state import command_lag
 from nvs_agents.models.base import LABELS
-from nvs_agents.training.data import Store, _text, select_annotations
-from nvs_envs.state import GRIPPER_ACTION
+from nvs_agents.training.data import NO_CLEAN_FOR_IDLE, Store, _text, idle_steps, select_annotations
 from nvs_envs.tasks.language import train_phrasings
 
 
@@ -40,8 +39,7 @@ class StateDataset:
             raise ValueError("the dataset has no clean_actions (collected before they were recorded, or with "
                              "--no-clean-actions): train with label 'executed' or collect again")
         if drop_idle and "clean_actions" not in store.keys:
-            raise ValueError("drop_idle finds the expert's idle steps in its clean_actions, which the dataset "
-                             "does not have: collect again with them, or train with --set drop_idle=false")
+            raise ValueError(NO_CLEAN_FOR_IDLE)
         n = int(store.n_frames)
         anns, self.scenes = select_annotations(store, scenes)
         self.chunk = chunk
@@ -108,17 +106,6 @@ class StateDataset:
         return {"robot_obs": self.robot_obs[which], "scene_obs": self.scene_obs[which],
                 "prev_action": self.prev_action[which], "lag": self.lag[which], "t": self.t[which], "lang": lang,
                 "actions": self.targets[which], "mask": self.mask[which]}
-
-
-def idle_steps(clean: np.ndarray, robot_obs: np.ndarray, idle_action: float = 0.0) -> np.ndarray:
-    """Which steps the expert idles: no dimension of its clean arm action exceeds ``idle_action``
-    (0: it holds its target; about 0.15: also its corrections of the action noise while a move's
-    end waits for the hand) and its gripper command is the one in effect (robot_obs' last
-    gripper action). The state does not show when such a wait ends, so a policy cloning those
-    steps learns a chance of moving on that its most likely action never takes: it stays.
-    OpenVLA likewise filters no-op actions out of its LIBERO fine-tuning data."""
-    still = np.abs(clean[:, :6]).max(-1) <= idle_action
-    return still & (np.sign(clean[:, 6]) == np.sign(robot_obs[:, GRIPPER_ACTION]))
 
 
 def _lags(executed: np.ndarray, robot_obs: np.ndarray) -> np.ndarray:

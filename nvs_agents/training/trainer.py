@@ -506,7 +506,8 @@ def _train(data: str | Path | Sequence[str | Path] | Store, variant: str, p: Pre
                                  stats, progress=progress, scenes=scenes, defer_images=model.uses_latents,
                                  label=getattr(c, "label", "executed"),
                                  resample_phrasing=getattr(c, "resample_phrasing", False),
-                                 action_chunk=getattr(c, "chunk", 1))
+                                 action_chunk=getattr(c, "chunk", 1), drop_idle=getattr(c, "drop_idle", False),
+                                 idle_action=getattr(c, "idle_action", 0.0))
         if payload is None and model.step_input_keys():
             model.fit_step_inputs(data_set.all_step_inputs())
     metadata = {"data": _data_name(data), "n_frames": data_set.n_frames,
