@@ -24,6 +24,13 @@ from torch import nn
 LABELS = ("clean", "executed")  # the action a model imitates: the expert's (DART) or the one sent
 
 
+def check_idle_action(idle_action: float) -> None:
+    """ValueError unless ``idle_action``, the largest clean arm action that counts as the expert
+    idling (see ``nvs_agents.training.data.idle_steps``), lies in [0, 1)."""
+    if not 0.0 <= idle_action < 1.0:
+        raise ValueError(f"idle_action must be in [0, 1), got {idle_action}")
+
+
 class PolicyModel(nn.Module):
     """Base class: subclasses set ``name``, ``version``, ``config_class`` and the methods below."""
 

@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from nvs_agents.models.base import PolicyModel
+from nvs_agents.models.base import PolicyModel, check_idle_action
 from nvs_agents.models.heads import (
     ARM_DIMS, ENSEMBLE_DECAY, ActionHead, MixtureConfig, chunk_actions, ensemble_chunks, masked_mean,
 )
@@ -106,8 +106,7 @@ class StatePolicyConfig:
     def __post_init__(self) -> None:
         if not 0.0 <= self.lag_dropout <= 1.0:
             raise ValueError(f"lag_dropout must be in [0, 1], got {self.lag_dropout}")
-        if not 0.0 <= self.idle_action < 1.0:
-            raise ValueError(f"idle_action must be in [0, 1), got {self.idle_action}")
+        check_idle_action(self.idle_action)
 
     @property
     def window(self) -> int:  # the trainer's window: one step and its chunk of targets

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from nvs_agents.models.base import LABELS
+from nvs_agents.models.base import LABELS, check_idle_action
 from nvs_envs import EP_LEN
 from nvs_envs.state import ROBOT_OBS_DIM, TCP_EULER
 
@@ -93,8 +93,7 @@ class StepInputFields:
     def __post_init__(self) -> None:
         if self.label not in LABELS:
             raise ValueError(f"unknown label {self.label!r}; valid: {', '.join(LABELS)}")
-        if not 0.0 <= self.idle_action < 1.0:
-            raise ValueError(f"idle_action must be in [0, 1), got {self.idle_action}")
+        check_idle_action(self.idle_action)
 
     def step_inputs(self) -> StepInputs:
         """The module of the chosen step inputs."""

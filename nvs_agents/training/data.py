@@ -56,8 +56,24 @@ def open_store(path: str | Path | Sequence[str | Path]) -> Store:
     return open_datasets([path] if isinstance(path, (str, Path)) else list(path))
 
 
-NO_CLEAN_FOR_IDLE = ("drop_idle finds the expert's idle steps in its clean_actions, which the dataset does not "
-                     "have: collect again with them, or train with --set drop_idle=false")
+def read_actions(store: Store, label: str, drop_idle: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """All of ``store``'s executed actions, the labels a model imitates (``label``, one of
+    :data:`LABELS`) and, where ``drop_idle`` needs them to find the expert's idle steps, its clean
+    actions (else None), each (n_frames, 7) float32; ValueError where the dataset lacks them."""
+    if label not in LABELS:
+        raise ValueError(f"unknown label {label!r}; valid: {', '.join(LABELS)}")
+    has_clean = "clean_actions" in store.keys
+    if label == "clean" and not has_clean:
+        raise ValueError("the dataset has no clean_actions (collected before they were recorded, or with "
+                         "--no-clean-actions): train with label 'executed' (--set label=executed) or collect "
+                         "again")
+    if drop_idle and not has_clean:
+        raise ValueError("drop_idle finds the expert's idle steps in its clean_actions, which the dataset does not "
+                         "have: collect again with them, or train with --set drop_idle=false")
+    n = int(store.n_frames)
+    executed = store.read("rel_actions", 0, n).astype(np.float32)
+    clean = store.read("clean_actions", 0, n).astype(np.float32) if label == "clean" or drop_idle else None
+    return executed, (clean if label == "clean" else executed), (clean if drop_idle else None)
 
 
 def idle_steps(clean: np.ndarray, robot_obs: np.ndarray, idle_action: float = 0.0) -> np.ndarray:
@@ -124,14 +140,6 @@ class WindowDataset:
                  chunk: int = 512, progress: bool = True, scenes: Sequence[str] | None = None,
                  defer_images: bool = False, label: str = "executed", resample_phrasing: bool = False,
                  action_chunk: int = 1, drop_idle: bool = False, idle_action: float = 0.0) -> None:
-        if label not in LABELS:
-            raise ValueError(f"unknown label {label!r}; valid: {', '.join(LABELS)}")
-        if label == "clean" and "clean_actions" not in store.keys:
-            raise ValueError("the dataset has no clean_actions (collected before they were recorded, or with "
-                             "--no-clean-actions): train with label 'executed' (--set label=executed) or collect "
-                             "again")
-        if drop_idle and "clean_actions" not in store.keys:
-            raise ValueError(NO_CLEAN_FOR_IDLE)
         unknown = [k for k in frame_keys if k not in IMAGE_KEYS]
         if unknown:
             raise ValueError(f"unknown image keys {unknown}; valid: {', '.join(IMAGE_KEYS)}")
@@ -147,10 +155,9 @@ class WindowDataset:
         if small:
             raise ValueError(f"the dataset stores its images at {stored} x {stored}, smaller than the model's inputs "
                              f"{small}: render it again at that size (nvs-collect render --image-size)")
+        executed, actions, clean = read_actions(store, label, drop_idle)
         self.window, self.action_chunk = window, action_chunk
         n = int(store.n_frames)
-        executed = store.read("rel_actions", 0, n).astype(np.float32)
-        actions = store.read("clean_actions", 0, n).astype(np.float32) if label == "clean" else executed
         robot_obs = store.read("robot_obs", 0, n).astype(np.float32)
         skill = np.zeros(n, np.int64)
         scene_of = np.empty(n, dtype=object)
@@ -164,8 +171,7 @@ class WindowDataset:
         self.actions, self.robot_obs = actions[self.index], robot_obs[self.index]  # labels, states
         self.executed = executed[self.index]  # what was sent: the previous action and the command lag
         self.idle = np.zeros(len(self.index), bool)
-        if drop_idle:
-            clean = actions if label == "clean" else store.read("clean_actions", 0, n).astype(np.float32)
+        if clean is not None:
             self.idle = idle_steps(clean[self.index], self.robot_obs, idle_action)
         self._sent = np.concatenate([np.zeros((1, 6)), np.cumsum(self.executed[:, :6], axis=0, dtype=np.float64)])
         self.skill, self.episode_scene = skill[self.index], scene_of[self.index]

@@ -19,8 +19,7 @@ from typing import Any
 import numpy as np
 
 from nvs_agents.models.state import command_lag
-from nvs_agents.models.base import LABELS
-from nvs_agents.training.data import NO_CLEAN_FOR_IDLE, Store, _text, idle_steps, select_annotations
+from nvs_agents.training.data import Store, _text, idle_steps, read_actions, select_annotations
 from nvs_envs.tasks.language import train_phrasings
 
 
@@ -30,23 +29,15 @@ class StateDataset:
     def __init__(self, store: Store, lang_embed: Callable[[Sequence[str]], np.ndarray], chunk: int,
                  label: str = "clean", resample_phrasing: bool = True, scenes: Sequence[str] | None = None,
                  drop_idle: bool = False, idle_action: float = 0.0) -> None:
-        if label not in LABELS:
-            raise ValueError(f"unknown label {label!r}; valid: {', '.join(LABELS)}")
         missing = [k for k in ("robot_obs", "scene_obs", "rel_actions") if k not in store.keys]
         if missing:
             raise ValueError(f"the dataset has no {missing}; it has {list(store.keys)}")
-        if label == "clean" and "clean_actions" not in store.keys:
-            raise ValueError("the dataset has no clean_actions (collected before they were recorded, or with "
-                             "--no-clean-actions): train with label 'executed' or collect again")
-        if drop_idle and "clean_actions" not in store.keys:
-            raise ValueError(NO_CLEAN_FOR_IDLE)
+        executed, labels, clean = read_actions(store, label, drop_idle)
         n = int(store.n_frames)
         anns, self.scenes = select_annotations(store, scenes)
         self.chunk = chunk
         robot_obs = store.read("robot_obs", 0, n).astype(np.float32)
         scene_obs = store.read("scene_obs", 0, n).astype(np.float32)
-        executed = store.read("rel_actions", 0, n).astype(np.float32)
-        labels = store.read("clean_actions", 0, n).astype(np.float32) if label == "clean" else executed
         frames = np.concatenate([np.arange(int(a.start), int(a.stop)) for a in anns])
         starts = np.concatenate([np.full(int(a.stop) - int(a.start), int(a.start)) for a in anns])
         stops = np.concatenate([np.full(int(a.stop) - int(a.start), int(a.stop)) for a in anns])
@@ -78,8 +69,7 @@ class StateDataset:
         self.resample_phrasing = resample_phrasing
         self.bounds = np.array([[int(a.start), int(a.stop)] for a in anns])  # for the run's metadata
         self.n_idle = 0
-        if drop_idle:
-            clean = labels if label == "clean" else store.read("clean_actions", 0, n).astype(np.float32)
+        if clean is not None:
             keep = ~idle_steps(clean[frames], self.robot_obs, idle_action)
             self.n_idle = int((~keep).sum())
             for name in ("robot_obs", "scene_obs", "t", "prev_action", "lag", "mask", "targets", "actions", "index",
