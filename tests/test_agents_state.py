@@ -71,11 +71,12 @@ def test_the_command_lag_is_how_far_the_controllers_target_leads_the_hand():
 
 @pytest.fixture(scope="module")
 def led_data(tmp_path_factory):
-    """Noisy expert demonstrations of the two LED tasks, state only, with clean actions."""
+    """Noisy expert demonstrations of the two LED tasks, state only, with clean actions: 24 a task
+    (about 1,600 steps); from 12 the policy below often comes down beside the button and stays."""
     path = tmp_path_factory.mktemp("state") / "led.h5"
     config = CollectConfig(scenes=("D",), seed=0, tasks=("turn_on_led", "turn_off_led"), tasks_per_episode=2,
                            cycle_tasks=True, images=False, expert={"action_noise": 0.05})
-    collect(config, path, per_task=12, progress=False)
+    collect(config, path, per_task=24, progress=False)
     return path
 
 

@@ -18,7 +18,7 @@ expert_hash = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(expert_hash)
 
 TASKS = ("lift_red_block_slider", "push_blue_block_right", "place_in_drawer", "open_drawer", "turn_on_lightbulb")
-PINNED = "b661fa1960fecb81e1345817313ef04104d65b9e7b9ec20d97ec21a7e69ea4d0"
+PINNED = "a2c801ecaecb1c5c47a563cb4345321d6e3507f8106c868ca052d9fe35b7d13f"
 
 
 @pytest.mark.skipif(not expert_hash.reference_numerics_available(),

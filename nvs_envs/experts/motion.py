@@ -101,6 +101,8 @@ def facing_forward(down: float = 0.0) -> np.ndarray:
     return _tilt_x(-down) @ euler_to_mat(np.array([-np.pi / 2, 0.0, 0.0]))
 
 
+ARRIVE_TOL = 1e-3  # m: a move's target this near its goal has arrived
+ARRIVE_NOISE = 4.0  # ... or, once its clean action got there, within this many standard deviations of a step's noise
 HALT_STEPS = 5  # steps a halting move's hand stands still, its target arrived, before it gives up the tolerance
 HALT_MOVE = 0.001  # m: ... moving less than this over them
 HALT_TURN = 0.01  # rad: ... and turning less than this
@@ -143,6 +145,18 @@ class Motion:
             action[:6] += self.rng.normal(0.0, self.config.action_noise, 6)
         action[:6] = np.clip(action[:6], -1.0, 1.0)
         return action
+
+    def _arrived(self, pos: np.ndarray, reached: bool) -> bool:
+        """Whether the target is at ``pos``. Under action noise it never settles within
+        ARRIVE_TOL; waiting until it does by chance would put random pauses into the data
+        (the state does not show when they end), so once the last clean action ``reached``
+        ``pos`` the spread of one step's noise counts as arrived too."""
+        slack = ARRIVE_NOISE * self.config.action_noise * self.view.pos_step if reached else 0.0
+        return bool(np.linalg.norm(self.view.target_pos() - pos) < ARRIVE_TOL + slack)
+
+    def _reaches(self, action: np.ndarray, pos: np.ndarray) -> bool:
+        """Whether ``action`` without its noise brings the target to ``pos``."""
+        return bool(np.linalg.norm(self.view.target_pos() + action[:3] * self.view.pos_step - pos) < 1e-9)
 
     def _action(self, pos: np.ndarray, rot: np.ndarray | None, speed: float) -> np.ndarray:
         v = self.view
@@ -189,8 +203,8 @@ class Motion:
         ``halt``) once the hand has stood still for HALT_STEPS steps after its target arrived:
         a pose a little out of reach (fingertips come down on a surface above where the plan
         put them, a hand stopped short of a handle) gains nothing from waiting out
-        ``max_steps``. (Under action noise the target never settles within 1 mm of ``pos``,
-        so a noisy expert's moves do not halt.)
+        ``max_steps``. (Under action noise the hand rarely stands that still, so a noisy
+        expert's moves seldom halt.)
         ``exact`` keeps ``rot`` as given (grasps whose wrist turn was planned). With a
         ``leash`` the target waits while the TCP lags it by more than that many metres:
         where the arm, stretched out, swings joints 1 and 3 against their torque limits, a
@@ -200,13 +214,14 @@ class Motion:
         rot = self._resolve(rot, pos, exact, reach)
         s = self._speed(speed)
         still: list[tuple[np.ndarray, np.ndarray]] = []  # the hand's poses since its target arrived
+        reached = False
         for _ in range(max_steps):
             if until is not None and until():
                 return
             v = self.view
             err = np.linalg.norm(v.tcp_pos() - pos)
             rerr = 0.0 if rot is None else _angle(v.tcp_mat(), rot)
-            arrived = np.linalg.norm(v.target_pos() - pos) < 1e-3
+            arrived = self._arrived(pos, reached)
             if err < tol and rerr < rot_tol and arrived:
                 return
             turned = rot is None or _angle(v.target_mat(), rot) < HALT_TURN  # the target's rotation arrived too
@@ -221,6 +236,7 @@ class Motion:
             action = self._action(pos, rot, s)
             if leash is not None and np.linalg.norm(v.target_pos() - v.tcp_pos()) > leash:
                 action[:3] = 0.0
+            reached = self._reaches(action, pos)
             yield self._emit(action)
 
     def push(self, pos: np.ndarray, rot: np.ndarray | None = None, *, speed: float | None = None,
@@ -232,17 +248,19 @@ class Motion:
         s = self._speed(speed if speed is not None else self.config.fine_speed)
         last = self.view.tcp_pos()
         still = 0
+        reached = False
         for _ in range(max_steps):
             if until is not None and until():
                 return
             v = self.view
             now = v.tcp_pos()
-            arrived = np.linalg.norm(v.target_pos() - pos) < 1e-3
-            still = still + 1 if arrived and np.linalg.norm(now - last) < 5e-4 else 0
+            still = still + 1 if self._arrived(pos, reached) and np.linalg.norm(now - last) < 5e-4 else 0
             if still >= 3:
                 return
             last = now
-            yield self._emit(self._action(pos, rot, s))
+            action = self._action(pos, rot, s)
+            reached = self._reaches(action, pos)
+            yield self._emit(action)
 
     def lead_push(self, pos: np.ndarray, direction: np.ndarray, lead: float, rot: np.ndarray | None = None, *,
                   max_steps: int = 60, until: Callable[[], bool] | None = None) -> Actions:
