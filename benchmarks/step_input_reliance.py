@@ -51,7 +51,7 @@ def main() -> None:
         if key is not None:
             step[key] = torch.zeros_like(step[key])
         with torch.no_grad():
-            x = model.inputs(batch["robot_obs"], batch["scene_obs"], step["prev_action"], step["lag"], step["t"])
+            x = model.inputs({**batch, **step})
             pred = model.predict_chunk(x, batch["lang"].float())[:, 0, :3]
         print(f"| {name} | {pred.abs().mean():.3f} | {(pred - label).abs().mean():.3f} |", flush=True)
 

@@ -8,7 +8,8 @@ did, turns each frame into the model's features once and keeps a rolling buffer 
 ``context`` of them (T = 15 for NVSPolicy). A new instruction starts a new buffer, as
 training windows never cross annotations; ``reset()`` clears everything. For a model that
 reads step inputs it also tracks, per env, the action it sent last, their sum since the
-instruction (the command lag) and the steps since it, as the training windows carry them.
+instruction (the command lag), the steps since it and, where the model reads it, the scene then,
+as the training samples carry them.
 
 The w/o PD variant encodes the synthesized view: ``obs["rgb_novel"]`` when the env is wrapped
 with :class:`nvs_envs.nvs.NovelViewObservation`, otherwise the agent synthesizes it itself
@@ -49,16 +50,19 @@ class _Slot:
     instruction: str | None = None
     lang: torch.Tensor | None = None
     nvs: Any = None
-    # the step inputs' state since the instruction: the last action sent, their sum, the first pose, the steps
+    # the step inputs' state since the instruction: the last action sent, their sum, the first pose and
+    # scene, the steps
     prev: np.ndarray = field(default_factory=lambda: np.zeros(7, np.float32))
     commanded: np.ndarray = field(default_factory=lambda: np.zeros(6, np.float32))
     start_pose: np.ndarray | None = None
+    start_scene: np.ndarray | None = None
     t: int = 0
 
     def clear(self) -> None:
         self.history.clear()
         self.memory.clear()
-        self.prev, self.commanded, self.start_pose, self.t = np.zeros(7, np.float32), np.zeros(6, np.float32), None, 0
+        self.prev, self.commanded, self.t = np.zeros(7, np.float32), np.zeros(6, np.float32), 0
+        self.start_pose = self.start_scene = None
 
     def sent(self, action: np.ndarray) -> None:
         """Account for the action sent this step."""
@@ -127,6 +131,10 @@ class BatchPolicyAgent:
             start = robot_obs[:6] if s.start_pose is None else s.start_pose
             inputs = {"robot_obs": robot_obs, "prev_action": s.prev, "t": np.int64(s.t),
                       "lag": command_lag(s.commanded, robot_obs[:6], start)}
+            if "start_scene" in self.step_keys:  # scene_obs is then an inference key, checked above
+                if s.start_scene is None:
+                    s.start_scene = frame["scene_obs"]
+                inputs["start_scene"] = s.start_scene
             frame.update({k: inputs[k] for k in self.step_keys})
             s.start_pose = start
         return frame

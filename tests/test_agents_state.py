@@ -11,7 +11,9 @@ from agents_fakes import FakeLanguage  # noqa: E402
 
 from nvs_agents.agent import load_agent  # noqa: E402
 from nvs_agents.models import make_model  # noqa: E402
-from nvs_agents.models.state import BLOCK_FEATURES, STATE_FEATURES, block_features, command_lag, state_features  # noqa: E402
+from nvs_agents.models.state import (  # noqa: E402
+    BLOCK_FEATURES, STATE_FEATURES, block_features, block_progress, command_lag, state_features,
+)
 from nvs_agents.training.state_data import StateDataset  # noqa: E402
 from nvs_agents.training.trainer import train  # noqa: E402
 from nvs_envs.data import open_dataset  # noqa: E402
@@ -47,6 +49,22 @@ def test_block_features_are_where_each_block_is_from_the_hand():
     np.testing.assert_allclose(f[:3].numpy(), scene[6:9] - robot[:3], atol=1e-6)  # the red block's offset
     moved_scene[6] += 0.01  # one block moved alone: its offset changes by as much
     np.testing.assert_allclose((block_features(moved_robot, moved_scene) - g)[:3].numpy(), [0.01, 0, 0], atol=1e-6)
+
+
+def test_block_progress_is_how_far_each_block_moved_and_turned_since_the_instruction():
+    rng = np.random.default_rng(0)
+    start = rng.normal(size=24)
+    assert torch.allclose(block_progress(start, start), torch.tensor([0.0] * 9 + [0.0] * 3 + [1.0] * 3))
+    now = start.copy()
+    now[6:9] += [0.12, -0.03, 0.0]  # the red block pushed 12 cm along +x ...
+    now[17] += np.pi / 2  # ... and the blue one turned a quarter about z
+    f = block_progress(now, start)
+    assert f.shape == (BLOCK_FEATURES,)
+    np.testing.assert_allclose(f[:9].numpy(), [0.12, -0.03, 0, 0, 0, 0, 0, 0, 0], atol=1e-6)
+    np.testing.assert_allclose(f[9:].numpy(), [0, 1, 0, 1, 0, 1], atol=1e-6)  # (sin, sin, sin, cos, cos, cos)
+    wrapped = now.copy()
+    wrapped[17] -= 2 * np.pi  # the same turn written past -pi
+    assert torch.allclose(block_progress(wrapped, start), f, atol=1e-5)
 
 
 def test_the_command_lag_is_how_far_the_controllers_target_leads_the_hand():
@@ -89,6 +107,8 @@ def test_samples_hold_the_clean_labels_the_previous_action_and_the_time(led_data
         assert len(rows) == 1 and data.t[rows[0]] == 2
         np.testing.assert_array_equal(data.prev_action[rows[0]], executed[first.start + 1])
         np.testing.assert_array_equal(data.targets[rows[0]], clean[first.start + 2:first.start + 6])
+        first_scene = store.read("scene_obs", first.start, first.start + 1)[0]
+        np.testing.assert_array_equal(data.start_scene[rows[0]], first_scene)  # the scene when the instruction came
         start = np.flatnonzero(data.index == first.start)[0]
         assert data.t[start] == 0 and not data.prev_action[start].any()  # an instruction starts afresh
         last = np.flatnonzero(data.index == first.stop - 1)[0]
@@ -159,6 +179,32 @@ def test_film_lets_the_instruction_gate_the_hidden_features_and_survives_a_check
             f.bias.zero_()
         assert not torch.allclose(film, model.predict_chunk(inputs, on))
     assert make_model("state").config.film is False
+
+
+def test_the_agent_gives_block_progress_from_the_scene_at_the_instruction(led_data, tmp_path):
+    from nvs_envs.envs.desk_env import DeskEnv
+
+    ckpt = train(led_data, "state", "smoke", seed=0, out=tmp_path / "run", progress=False, language=FakeLanguage(),
+                 model_overrides={"block_progress": True})
+    env = DeskEnv(scene="D", obs_mode="state")
+    agent = load_agent(ckpt, env, language=FakeLanguage())
+    model = agent.model
+    assert model.step_input_keys()[-1] == "start_scene" and make_model("state").config.block_progress is False
+    seen = []
+    features = model.step_features
+    model.step_features = lambda frame: seen.append({k: v.clone() for k, v in frame.items()}) or features(frame)
+    obs, _ = env.reset(seed=0)
+    agent.act(obs)
+    pushed = {**obs, "scene_obs": obs["scene_obs"] + np.eye(24, dtype=np.float32)[6] * 0.05}  # red block +5 cm in x
+    agent.act(pushed)
+    np.testing.assert_array_equal(seen[1]["start_scene"][0].numpy(), obs["scene_obs"])
+    np.testing.assert_allclose(block_progress(seen[1]["scene_obs"], seen[1]["start_scene"])[0, :3].numpy(),
+                               [0.05, 0, 0], atol=1e-6)
+    agent.reset()  # a new instruction starts from the scene it finds
+    agent.act(pushed)
+    np.testing.assert_array_equal(seen[2]["start_scene"][0].numpy(), pushed["scene_obs"])
+    with pytest.raises(ValueError, match="scene_obs"):
+        agent.act({k: v for k, v in obs.items() if k != "scene_obs"})
 
 
 def test_lag_dropout_trains_a_share_of_the_samples_as_if_the_hand_had_no_lag(led_data):

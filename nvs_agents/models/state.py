@@ -3,8 +3,9 @@
 The learnability ceiling of the desk's demonstrations and a baseline for users without
 cameras. Per step it reads robot_obs and scene_obs (every Euler angle as its sine and
 cosine, so that a yaw near +-pi is one region, not two), optionally the previous action, how
-far the hand trails the actions sent since the instruction (see :func:`command_lag`) and the
-time since the instruction, and the instruction's embedding; an MLP predicts the next
+far the hand trails the actions sent since the instruction (see :func:`command_lag`), how far
+each block moved and turned since then (see :func:`block_progress`) and the time since the
+instruction, and the instruction's embedding; an MLP predicts the next
 ``chunk`` actions (by default with the image models' logistic-mixture head, whose mode
 commits to one of the expert's behaviours where an L1 regression averages "wait" and "move
 fast" into a creep), and acting averages the predictions that earlier steps made for the
@@ -13,6 +14,7 @@ current one (ACT's temporal ensembling).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -33,6 +35,16 @@ from nvs_envs.state import ROBOT_OBS_DIM, SCENE_OBS_DIM, TCP_EULER, TCP_POS
 BLOCK_EULERS = tuple(slice(9 + 6 * i, 12 + 6 * i) for i in range(3))  # scene_obs: each block's Euler xyz
 
 
+def block_positions(scene: torch.Tensor) -> torch.Tensor:
+    """(..., 24) scene_obs -> (..., 9) the three blocks' positions."""
+    return torch.cat([scene[..., s.start - 3:s.start] for s in BLOCK_EULERS], dim=-1)
+
+
+def block_yaws(scene: torch.Tensor) -> torch.Tensor:
+    """(..., 24) scene_obs -> (..., 3) the three blocks' yaws (Euler z)."""
+    return torch.cat([scene[..., s.stop - 1:s.stop] for s in BLOCK_EULERS], dim=-1)
+
+
 def state_features(robot_obs: np.ndarray | torch.Tensor, scene_obs: np.ndarray | torch.Tensor) -> torch.Tensor:
     """(..., 15) robot_obs and (..., 24) scene_obs -> (..., 51) features, angles as (sin, cos)."""
     robot = torch.as_tensor(robot_obs, dtype=torch.float32)
@@ -41,8 +53,7 @@ def state_features(robot_obs: np.ndarray | torch.Tensor, scene_obs: np.ndarray |
     angles = torch.cat(angle_slices, dim=-1)
     keep_robot = torch.cat([robot[..., :TCP_EULER.start], robot[..., TCP_EULER.stop:]], dim=-1)
     keep_scene = scene[..., :BLOCK_EULERS[0].start - 3]  # the joints and lights before the block poses
-    positions = torch.cat([scene[..., s.start - 3:s.start] for s in BLOCK_EULERS], dim=-1)
-    return torch.cat([keep_robot, keep_scene, positions, torch.sin(angles), torch.cos(angles)], dim=-1)
+    return torch.cat([keep_robot, keep_scene, block_positions(scene), torch.sin(angles), torch.cos(angles)], dim=-1)
 
 
 STATE_FEATURES = ROBOT_OBS_DIM + SCENE_OBS_DIM + 12  # 12 angles gain a second (sin, cos) entry
@@ -55,9 +66,19 @@ def block_features(robot_obs: np.ndarray | torch.Tensor, scene_obs: np.ndarray |
     robot = torch.as_tensor(robot_obs, dtype=torch.float32)
     scene = torch.as_tensor(scene_obs, dtype=torch.float32)
     tcp, tcp_yaw = robot[..., TCP_POS], robot[..., TCP_EULER.stop - 1:TCP_EULER.stop]
-    offsets = torch.cat([scene[..., s.start - 3:s.start] - tcp for s in BLOCK_EULERS], dim=-1)
-    yaws = torch.cat([scene[..., s.stop - 1:s.stop] for s in BLOCK_EULERS], dim=-1) - tcp_yaw
+    offsets = block_positions(scene) - tcp.tile(3)
+    yaws = block_yaws(scene) - tcp_yaw
     return torch.cat([offsets, torch.sin(yaws), torch.cos(yaws)], dim=-1)
+
+
+def block_progress(scene_obs: np.ndarray | torch.Tensor, start_scene: np.ndarray | torch.Tensor) -> torch.Tensor:
+    """(..., 15) features of how far each block moved and turned since the instruction: its position
+    minus its position then and the sine and cosine of its yaw's change (a push or a rotation
+    succeeds by these, which the scene now does not show)."""
+    scene = torch.as_tensor(scene_obs, dtype=torch.float32)
+    start = torch.as_tensor(start_scene, dtype=torch.float32)
+    moved, turned = block_positions(scene) - block_positions(start), block_yaws(scene) - block_yaws(start)
+    return torch.cat([moved, torch.sin(turned), torch.cos(turned)], dim=-1)
 
 
 HEADS = ("l1", "mixture")
@@ -93,6 +114,7 @@ class StatePolicyConfig:
     previous_action: bool = False  # read the action sent at the previous step (on, the policy copies it)
     command_lag: bool = True  # read how far the hand trails the actions sent since the instruction
     relative_blocks: bool = False  # also read each block's offset and yaw from the hand (see block_features)
+    block_progress: bool = False  # also read how far each block moved and turned since the instruction
     time_input: bool = True  # read the steps since the instruction (as a fraction of EP_LEN)
     gripper_weight: float = 0.1  # of the gripper's logistic loss against the arm's L1 (the l1 head)
     head: str = "mixture"  # "mixture": the logistic-mixture head of the image models (its mode); "l1": L1 regression
@@ -124,8 +146,8 @@ class StatePolicy(PolicyModel):
     def __init__(self, config: StatePolicyConfig = StatePolicyConfig()) -> None:
         super().__init__(config)
         c = config
-        self.in_dim = (STATE_FEATURES + BLOCK_FEATURES * c.relative_blocks + 7 * c.previous_action
-                       + 6 * c.command_lag + c.time_input)
+        self.in_dim = (STATE_FEATURES + BLOCK_FEATURES * (c.relative_blocks + c.block_progress)
+                       + 7 * c.previous_action + 6 * c.command_lag + c.time_input)
         self.register_buffer("feat_mean", torch.zeros(self.in_dim))
         self.register_buffer("feat_std", torch.ones(self.in_dim))
         layers: list[nn.Module] = []
@@ -161,18 +183,21 @@ class StatePolicy(PolicyModel):
     def image_sizes(self) -> dict[str, int]:
         return {}
 
-    def inputs(self, robot_obs: torch.Tensor, scene_obs: torch.Tensor, prev_action: torch.Tensor,
-               lag: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        """(B, in_dim) unnormalised inputs from state, previous action, command lag and steps since the instruction."""
+    def inputs(self, frame: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """(B, in_dim) unnormalised inputs from a frame's ``robot_obs``, ``scene_obs`` and the step
+        inputs that the config reads (:meth:`step_input_keys`)."""
+        c, robot_obs, scene_obs = self.config, frame["robot_obs"], frame["scene_obs"]
         parts = [state_features(robot_obs, scene_obs)]
-        if self.config.relative_blocks:
+        if c.relative_blocks:
             parts.append(block_features(robot_obs, scene_obs))
-        if self.config.previous_action:
-            parts.append(prev_action.float())
-        if self.config.command_lag:
-            parts.append(lag.float())
-        if self.config.time_input:
-            parts.append(t.float()[..., None] / EP_LEN)
+        if c.block_progress:
+            parts.append(block_progress(scene_obs, frame["start_scene"]))
+        if c.previous_action:
+            parts.append(frame["prev_action"].float())
+        if c.command_lag:
+            parts.append(frame["lag"].float())
+        if c.time_input:
+            parts.append(frame["t"].float()[..., None] / EP_LEN)
         return torch.cat(parts, dim=-1)
 
     def set_normalisation(self, inputs: torch.Tensor) -> None:
@@ -215,7 +240,7 @@ class StatePolicy(PolicyModel):
         lag = batch["lag"]
         if self.config.lag_dropout > 0:
             lag = lag * (torch.rand(len(lag), 1, generator=generator, device=lag.device) >= self.config.lag_dropout)
-        inputs = self.inputs(batch["robot_obs"], batch["scene_obs"], batch["prev_action"], lag, batch["t"])
+        inputs = self.inputs({**batch, "lag": lag})
         target, mask = batch["actions"], batch["mask"].float()
         if self.config.head == "mixture":
             arm_nll, grip_ce = self.mixture.nll(self.mixture_params(inputs, batch["lang"]), target)
@@ -228,11 +253,12 @@ class StatePolicy(PolicyModel):
         return {"arm_l1": arm_l1, "gripper": grip_ce, "loss": arm_l1 + self.config.gripper_weight * grip_ce}
 
     def step_input_keys(self) -> tuple[str, ...]:
-        return ("prev_action", "lag", "t")  # the agent tracks them since the instruction (robot_obs: an inference key)
+        # the agent tracks them since the instruction (robot_obs and scene_obs: inference keys)
+        return ("prev_action", "lag", "t") + ("start_scene",) * self.config.block_progress
 
     def step_features(self, frame: dict[str, torch.Tensor]) -> torch.Tensor:
         """(B, in_dim) unnormalised inputs of one step's state and step inputs."""
-        return self.inputs(frame["robot_obs"], frame["scene_obs"], frame["prev_action"], frame["lag"], frame["t"])
+        return self.inputs(frame)
 
     def act(self, history: torch.Tensor, lang: torch.Tensor, memory: dict[str, Any]) -> torch.Tensor:
         """The ensembled action for the latest step; ``memory`` keeps the chunks predicted so far

@@ -1,14 +1,14 @@
 """Training samples of the state policy: one annotated step, its inputs and its next ``chunk`` labels.
 
 Every frame inside a language annotation is a sample: its robot_obs and scene_obs, the
-action executed at the step before (zeros at the annotation's first step, as the agent
-starts each instruction), the command lag since the annotation began and the steps since
-then, with the next ``chunk``
-action labels of the same annotation (masked past its end). The label is the expert's
-clean action where the dataset has it (``clean_actions``: DART, the noise executed but not
-imitated), else the executed one. Each sample's instruction is drawn afresh from all of its
-task's training paraphrases, or is the annotation's own phrasing. With ``drop_idle`` the
-expert's idle steps (:func:`idle_steps`) are not samples; they stay in other samples' labels.
+scene_obs at the annotation's first step, the action executed at the step before (zeros at
+the annotation's first step, as the agent starts each instruction), the command lag since the
+annotation began and the steps since then, with the next ``chunk`` action labels of the same
+annotation (masked past its end). The label is the expert's clean action where the dataset
+has it (``clean_actions``: DART, the noise executed but not imitated), else the executed one.
+Each sample's instruction is drawn afresh from all of its task's training paraphrases, or is
+the annotation's own phrasing. With ``drop_idle`` the expert's idle steps (:func:`idle_steps`)
+are not samples; they stay in other samples' labels.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ class StateDataset:
         frames = np.concatenate([np.arange(int(a.start), int(a.stop)) for a in anns])
         starts = np.concatenate([np.full(int(a.stop) - int(a.start), int(a.start)) for a in anns])
         stops = np.concatenate([np.full(int(a.stop) - int(a.start), int(a.stop)) for a in anns])
-        self.robot_obs, self.scene_obs = robot_obs[frames], scene_obs[frames]
+        self.robot_obs, self.scene_obs, self.start_scene = robot_obs[frames], scene_obs[frames], scene_obs[starts]
         self.t = (frames - starts).astype(np.int64)
         self.prev_action = np.where((self.t > 0)[:, None], executed[np.maximum(frames - 1, 0)], 0.0).astype(np.float32)
         self.lag = np.concatenate([_lags(executed[int(a.start):int(a.stop)], robot_obs[int(a.start):int(a.stop)])
@@ -72,8 +72,8 @@ class StateDataset:
         if clean is not None:
             keep = ~idle_steps(clean[frames], self.robot_obs, idle_action)
             self.n_idle = int((~keep).sum())
-            for name in ("robot_obs", "scene_obs", "t", "prev_action", "lag", "mask", "targets", "actions", "index",
-                         "task_ids", *(() if resample_phrasing else ("ann_text",))):
+            for name in ("robot_obs", "scene_obs", "start_scene", "t", "prev_action", "lag", "mask", "targets",
+                         "actions", "index", "task_ids", *(() if resample_phrasing else ("ann_text",))):
                 setattr(self, name, getattr(self, name)[keep])
 
     @property
@@ -82,8 +82,8 @@ class StateDataset:
 
     def all_inputs(self) -> dict[str, np.ndarray]:
         """Every sample's raw inputs (to fit the model's normalisation)."""
-        return {"robot_obs": self.robot_obs, "scene_obs": self.scene_obs, "prev_action": self.prev_action,
-                "lag": self.lag, "t": self.t}
+        return {"robot_obs": self.robot_obs, "scene_obs": self.scene_obs, "start_scene": self.start_scene,
+                "prev_action": self.prev_action, "lag": self.lag, "t": self.t}
 
     def sample(self, rng: np.random.Generator, batch_size: int) -> dict[str, Any]:
         """A batch: raw inputs, ``lang`` (B, 384), ``actions`` (B, chunk, 7) labels and their ``mask``."""
@@ -94,6 +94,7 @@ class StateDataset:
             choice = self.ann_text[which]
         lang = np.stack([self._phrasings[t][c] for t, c in zip(self.task_ids[which], choice)])
         return {"robot_obs": self.robot_obs[which], "scene_obs": self.scene_obs[which],
+                "start_scene": self.start_scene[which],
                 "prev_action": self.prev_action[which], "lag": self.lag[which], "t": self.t[which], "lang": lang,
                 "actions": self.targets[which], "mask": self.mask[which]}
 

@@ -498,8 +498,7 @@ def _train(data: str | Path | Sequence[str | Path] | Store, variant: str, p: Pre
         stats = stats or Stats.compute(data_set.actions, data_set.robot_obs)
         if payload is None:
             raw = to_torch(data_set.all_inputs(), dev)
-            model.set_normalisation(model.inputs(raw["robot_obs"], raw["scene_obs"], raw["prev_action"], raw["lag"],
-                                                 raw["t"]))
+            model.set_normalisation(model.inputs(raw))
     else:
         c = model.config
         data_set = WindowDataset(store, model.frame_keys(), model.image_sizes(), model.context, language.encode,
