@@ -12,7 +12,7 @@ from agents_fakes import FakeLanguage  # noqa: E402
 from nvs_agents.agent import load_agent  # noqa: E402
 from nvs_agents.models import make_model  # noqa: E402
 from nvs_agents.models.state import (  # noqa: E402
-    BLOCK_FEATURES, STATE_FEATURES, block_features, block_progress, command_lag, state_features,
+    BLOCK_FEATURES, STATE_FEATURES, block_features, block_progress, command_lag, state_features, target_pose,
 )
 from nvs_agents.training.state_data import StateDataset  # noqa: E402
 from nvs_agents.training.trainer import train  # noqa: E402
@@ -65,6 +65,26 @@ def test_block_progress_is_how_far_each_block_moved_and_turned_since_the_instruc
     wrapped = now.copy()
     wrapped[17] -= 2 * np.pi  # the same turn written past -pi
     assert torch.allclose(block_progress(wrapped, start), f, atol=1e-5)
+
+
+def test_blocks_from_target_places_the_blocks_from_where_the_actions_take_the_hand(led_data):
+    robot, scene = np.zeros(15, np.float32), np.zeros(24, np.float32)
+    scene[6:9] = [0.1, 0.0, 0.0]  # the red block 10 cm ahead of the hand in x
+    lag = np.array([2.5, 0, 0, 0, 0, 0.4], np.float32)  # the target 5 cm ahead, turned 0.02 rad further
+    np.testing.assert_allclose(target_pose(robot, lag)[:6].numpy(), [0.05, 0, 0, 0, 0, 0.02], atol=1e-6)
+    f = block_features(target_pose(robot, lag), scene)
+    np.testing.assert_allclose(f[:3].numpy(), [0.05, 0, 0], atol=1e-6)  # 5 cm from the target
+    with open_dataset(led_data) as store:
+        data = StateDataset(store, FakeLanguage().encode, chunk=4)
+        batch = {k: torch.as_tensor(v[:64]) for k, v in data.all_inputs().items()}
+    on = make_model("state", relative_blocks=True, blocks_from_target=True)
+    off = make_model("state", relative_blocks=True)
+    moved = {**batch, "lag": batch["lag"] + 1.0}  # the same states, the target 2 cm further along each axis
+    blocks = slice(STATE_FEATURES, STATE_FEATURES + BLOCK_FEATURES)
+    assert torch.equal(off.inputs(moved)[:, blocks], off.inputs(batch)[:, blocks])
+    np.testing.assert_allclose((on.inputs(batch) - on.inputs(moved))[:, blocks][:, :9].numpy(), 0.02, atol=1e-6)
+    with pytest.raises(ValueError, match="relative_blocks"):
+        make_model("state", blocks_from_target=True)
 
 
 def test_the_command_lag_is_how_far_the_controllers_target_leads_the_hand():

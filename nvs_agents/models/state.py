@@ -87,6 +87,14 @@ MIXTURE_WIDTH = 128  # features per chunk step fed to the mixture head
 _STEPS = np.array([ControlConfig.pos_step] * 3 + [ControlConfig.rot_step] * 3, np.float32)
 
 
+def target_pose(robot_obs: torch.Tensor, lag: torch.Tensor) -> torch.Tensor:
+    """robot_obs with the TCP's pose moved to the controller's target: the pose plus the command
+    lag (:func:`command_lag`), where the actions sent so far take the hand."""
+    robot = torch.as_tensor(robot_obs, dtype=torch.float32)
+    lead = torch.as_tensor(lag, dtype=torch.float32) * torch.from_numpy(_STEPS)
+    return torch.cat([robot[..., :6] + lead, robot[..., 6:]], dim=-1)
+
+
 def command_lag(commanded: np.ndarray, pose: np.ndarray, start_pose: np.ndarray) -> np.ndarray:
     """How far the hand trails what was commanded since the instruction, in action units (..., 6).
 
@@ -114,6 +122,8 @@ class StatePolicyConfig:
     previous_action: bool = False  # read the action sent at the previous step (on, the policy copies it)
     command_lag: bool = True  # read how far the hand trails the actions sent since the instruction
     relative_blocks: bool = False  # also read each block's offset and yaw from the hand (see block_features)
+    # ... from the controller's target pose (the hand plus its command lag) instead: the pose the actions move
+    blocks_from_target: bool = False
     block_progress: bool = False  # also read how far each block moved and turned since the instruction
     time_input: bool = True  # read the steps since the instruction (as a fraction of EP_LEN)
     gripper_weight: float = 0.1  # of the gripper's logistic loss against the arm's L1 (the l1 head)
@@ -129,6 +139,8 @@ class StatePolicyConfig:
         if not 0.0 <= self.lag_dropout <= 1.0:
             raise ValueError(f"lag_dropout must be in [0, 1], got {self.lag_dropout}")
         check_idle_action(self.idle_action)
+        if self.blocks_from_target and not self.relative_blocks:
+            raise ValueError("blocks_from_target places the relative_blocks features: set relative_blocks=true too")
 
     @property
     def window(self) -> int:  # the trainer's window: one step and its chunk of targets
@@ -189,7 +201,8 @@ class StatePolicy(PolicyModel):
         c, robot_obs, scene_obs = self.config, frame["robot_obs"], frame["scene_obs"]
         parts = [state_features(robot_obs, scene_obs)]
         if c.relative_blocks:
-            parts.append(block_features(robot_obs, scene_obs))
+            parts.append(block_features(target_pose(robot_obs, frame["lag"]) if c.blocks_from_target else robot_obs,
+                                        scene_obs))
         if c.block_progress:
             parts.append(block_progress(scene_obs, frame["start_scene"]))
         if c.previous_action:
